@@ -1,0 +1,1 @@
+"""shadowwing planner: pure computation (no I/O). Paper frame: x east, y north, z up, metres."""

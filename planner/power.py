@@ -1,0 +1,224 @@
+"""Power models: exact fixed-wing propulsion, its convex surrogate, solar harvest,
+battery bookkeeping and the rotary-wing comparison model. Pure numpy.
+
+Exact propulsion (point mass, lift perpendicular to the velocity, thrust along it).
+The force balance along the velocity, (7a) generalised to 3-D, gives
+
+    F V = D V + m g v_z + m a.v,   D = c1 V^2 + c2 n^2 / V^2,
+
+where n is the TRUE load factor L / (m g). Lift must supply the part of
+w = a + g e_z that is perpendicular to the velocity, so
+
+    n^2 g^2 = |w|^2 - (w.v)^2 / V^2.
+
+In level unaccelerated flight n = 1; in a straight climb n = cos(theta); in a level
+turn n = sqrt(1 + a^2/g^2), the special cases the paper combines.
+
+Convex surrogate. n g <= |a_perp| + g cos(theta) <= |a| + g cos(theta) (triangle
+inequality), and (x + y)^2 <= (1 + e) x^2 + (1 + 1/e) y^2 for every e > 0 (Young),
+with equality at e = y / x. Hence, with zeta <= V and xi <= V^3,
+
+    c2 n^2 / V <= c2 [ (1 + e) |v_h|^2 / xi + (1 + 1/e) |a|^2 / (g^2 zeta) ],
+
+a true upper bound, convex in (v, a, zeta, xi), and tight when e is chosen at the
+SCA linearisation point. The paper's (9) uses e -> coefficients (1, 1), which is not a
+bound in pull-ups (lift then also fights gravity); it is kept as the option "paper".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.settings import (
+    BatterySettings,
+    FixedWingSettings,
+    RotaryWingSettings,
+    SolarSettings,
+)
+
+E_Z = np.array([0.0, 0.0, 1.0])
+YOUNG_EPS_RANGE = (0.02, 50.0)
+
+
+def load_factor_sq(v: np.ndarray, a: np.ndarray, gravity_m_s2: float) -> np.ndarray:
+    """True load factor squared for velocity rows ``v`` and accelerations ``a`` (..., 3)."""
+    v = np.asarray(v, dtype=float)
+    w = np.asarray(a, dtype=float) + gravity_m_s2 * E_Z
+    speed_sq = np.maximum(np.sum(v * v, axis=-1), 1e-12)
+    w_par_sq = np.sum(w * v, axis=-1) ** 2 / speed_sq
+    return np.maximum(np.sum(w * w, axis=-1) - w_par_sq, 0.0) / gravity_m_s2**2
+
+
+def thrust_power_w(v: np.ndarray, a: np.ndarray, af: FixedWingSettings) -> np.ndarray:
+    """Signed thrust power F V of the exact model, W."""
+    v = np.asarray(v, dtype=float)
+    a = np.asarray(a, dtype=float)
+    speed = np.linalg.norm(v, axis=-1)
+    n_sq = load_factor_sq(v, a, af.gravity_m_s2)
+    return (af.c1_kg_m * speed**3 + af.c2_kg_m3_s4 * n_sq / np.maximum(speed, 1e-9)
+            + af.mass_kg * af.gravity_m_s2 * v[..., 2]
+            + af.mass_kg * np.sum(a * v, axis=-1))
+
+
+def count_power(signed_w: np.ndarray, mode: str) -> np.ndarray:
+    """Battery power drawn for a signed thrust power under ``mode`` (see POWER_MODES)."""
+    if mode == "clip":
+        return np.maximum(signed_w, 0.0)
+    if mode == "abs":
+        return np.abs(signed_w)
+    if mode == "signed":
+        return np.asarray(signed_w, dtype=float)
+    raise ValueError(f"unknown power mode {mode!r}")
+
+
+def propulsion_power_w(v: np.ndarray, a: np.ndarray, af: FixedWingSettings,
+                       mode: str = "clip") -> np.ndarray:
+    """Exact propulsion power drawn from the battery, W (max(0, F V) by default)."""
+    return count_power(thrust_power_w(v, a, af), mode)
+
+
+def young_eps(v: np.ndarray, a: np.ndarray, gravity_m_s2: float) -> np.ndarray:
+    """The Young parameter e = (|a|/g) / cos(theta) that makes the surrogate tight."""
+    v = np.asarray(v, dtype=float)
+    speed = np.maximum(np.linalg.norm(v, axis=-1), 1e-9)
+    cos_theta = np.linalg.norm(v[..., :2], axis=-1) / speed
+    ratio = np.linalg.norm(a, axis=-1) / gravity_m_s2
+    eps = ratio / np.maximum(cos_theta, 1e-3)
+    return np.clip(eps, *YOUNG_EPS_RANGE)
+
+
+def load_factor_coefficients(eps: np.ndarray, bound: str) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients (alpha, beta) of cos^2(theta) and |a|^2/g^2 in the load-factor bound."""
+    eps = np.asarray(eps, dtype=float)
+    if bound == "young":
+        return 1.0 + eps, 1.0 + 1.0 / eps
+    if bound == "paper":
+        return np.ones_like(eps), np.ones_like(eps)
+    raise ValueError(f"unknown load-factor bound {bound!r}")
+
+
+def surrogate_thrust_power_w(v: np.ndarray, a: np.ndarray, af: FixedWingSettings,
+                             eps: np.ndarray | float | None = None,
+                             bound: str = "young") -> np.ndarray:
+    """The program's upper bound (13) of F V with zeta = V, xi = V^3 (their optimum).
+
+    ``eps`` defaults to the tight value at (v, a). The m a.v term is exact here; in
+    the program it is the telescoped form, equal at the linearisation point.
+    """
+    v = np.asarray(v, dtype=float)
+    a = np.asarray(a, dtype=float)
+    speed = np.maximum(np.linalg.norm(v, axis=-1), 1e-9)
+    if eps is None:
+        eps = young_eps(v, a, af.gravity_m_s2)
+    alpha, beta = load_factor_coefficients(np.broadcast_to(eps, speed.shape), bound)
+    vh_sq = np.sum(v[..., :2] ** 2, axis=-1)
+    a_sq = np.sum(a * a, axis=-1)
+    return (af.c1_kg_m * speed**3
+            + af.c2_kg_m3_s4 * (alpha * vh_sq / speed**3
+                                + beta * a_sq / (af.gravity_m_s2**2 * speed))
+            + af.mass_kg * af.gravity_m_s2 * v[..., 2] + af.mass_kg * np.sum(a * v, axis=-1))
+
+
+def level_flight_power_w(speed_m_s: np.ndarray | float, af: FixedWingSettings) -> np.ndarray:
+    """Straight-and-level power c1 V^3 + c2 / V, W."""
+    speed = np.asarray(speed_m_s, dtype=float)
+    return af.c1_kg_m * speed**3 + af.c2_kg_m3_s4 / speed
+
+
+# --- solar -------------------------------------------------------------------------
+
+_Z_SCALE = 2.2556e-5
+_EXPONENT = 5.2561
+
+
+def solar_power_w(z_m: np.ndarray | float, solar: SolarSettings) -> np.ndarray:
+    """Harvested solar power (5) at altitude ``z_m`` (metres above sea level), W."""
+    z = np.asarray(z_m, dtype=float)
+    if not solar.enabled:
+        return np.zeros_like(z)
+    base = np.clip(1.0 - _Z_SCALE * z, 0.0, None)
+    return (solar.efficiency * solar.panel_area_m2 * solar.irradiance_w_m2
+            * np.exp(-solar.extinction * base**_EXPONENT))
+
+
+def solar_slope_w_m(z_m: float, solar: SolarSettings) -> float:
+    """d P_s / d z of (5) at ``z_m``."""
+    base = max(1.0 - _Z_SCALE * z_m, 0.0)
+    return float(solar_power_w(z_m, solar) * solar.extinction * _EXPONENT
+                 * base ** (_EXPONENT - 1.0) * _Z_SCALE)
+
+
+def solar_lower_line(z_ref_m: float, z_lo_m: float, z_hi_m: float,
+                     solar: SolarSettings) -> tuple[float, float, float]:
+    """A line slope * z + intercept that lies below (5) on [z_lo, z_hi].
+
+    The tangent at ``z_ref`` (a global lower bound where (5) is convex, i.e. below
+    about 860 m with Table I values), verified on a dense grid and shifted down by any
+    excess, so the result is a lower bound on the whole range whatever the values.
+    Returns (slope, intercept, shift) with shift >= 0 the correction applied.
+    """
+    if not solar.enabled:
+        return 0.0, 0.0, 0.0
+    z_ref = float(np.clip(z_ref_m, z_lo_m, z_hi_m))
+    slope = solar_slope_w_m(z_ref, solar)
+    intercept = float(solar_power_w(z_ref, solar)) - slope * z_ref
+    grid = np.linspace(z_lo_m, z_hi_m, 257)
+    excess = float(np.max(slope * grid + intercept - solar_power_w(grid, solar)))
+    shift = max(excess, 0.0)
+    return slope, intercept - shift, shift
+
+
+def paper_solar_line(solar: SolarSettings) -> tuple[float, float]:
+    """Table I's (17): c3 z + c4. Not a lower bound of (5) (model-notes.md item 5)."""
+    return solar.paper_c3_w_m, solar.paper_c4_w
+
+
+def program_solar_line(z_ref_m: float, z_lo_m: float, z_hi_m: float,
+                       solar: SolarSettings) -> tuple[float, float]:
+    """The solar line the program uses, by ``solar.bound``."""
+    if not solar.enabled:
+        return 0.0, 0.0
+    if solar.bound == "paper":
+        return paper_solar_line(solar)
+    slope, intercept, _ = solar_lower_line(z_ref_m, z_lo_m, z_hi_m, solar)
+    return slope, intercept
+
+
+# --- battery -----------------------------------------------------------------------
+
+def battery_trace_j(power_w: np.ndarray, harvest_w: np.ndarray, slot_s: float,
+                    battery: BatterySettings, start_j: float | None = None) -> np.ndarray:
+    """Battery energy at the start of each slot and after the last, J (length K + 1).
+
+    Energy is not clipped at the capacity: the bookkeeping stays exact and a full
+    battery simply shows a value above E0 (harvest beyond capacity would be shed).
+    """
+    start = battery.capacity_j if start_j is None else start_j
+    net = (np.asarray(harvest_w, dtype=float) - np.asarray(power_w, dtype=float)) * slot_s
+    return start + np.concatenate([[0.0], np.cumsum(net)])
+
+
+# --- rotary wing (20)-(21) ---------------------------------------------------------
+
+def rotary_level_power_w(horizontal_speed_m_s: np.ndarray | float,
+                         rw: RotaryWingSettings) -> np.ndarray:
+    """Level-flight power (20) of the rotary-wing monitor, W."""
+    vh = np.asarray(horizontal_speed_m_s, dtype=float)
+    v0 = rw.induced_velocity_m_s
+    blade = rw.blade_profile_power_w * (1.0 + 3.0 * vh**2 / rw.tip_speed_m_s**2)
+    induced = rw.induced_power_w * np.sqrt(np.sqrt(1.0 + vh**4 / (4.0 * v0**4))
+                                           - vh**2 / (2.0 * v0**2))
+    parasite = 0.5 * rw.fuselage_drag_ratio * rw.air_density_kg_m3 * rw.rotor_solidity \
+        * rw.disc_area_m2 * vh**3
+    return blade + induced + parasite
+
+
+def rotary_power_w(horizontal_speed_m_s: np.ndarray | float, climb_rate_m_s: np.ndarray | float,
+                   rw: RotaryWingSettings, mode: str = "clip") -> np.ndarray:
+    """Total rotary-wing power: (20) plus the vertical term (21), W g dz/dt.
+
+    (21) is signed in the paper; descending lowers the power needed but does not
+    recharge the battery, so the sum is counted by ``mode`` like the fixed-wing power.
+    """
+    vertical = rw.mass_kg * rw.gravity_m_s2 * np.asarray(climb_rate_m_s, dtype=float)
+    return count_power(rotary_level_power_w(horizontal_speed_m_s, rw) + vertical, mode)

@@ -1,0 +1,108 @@
+"""Plain typed values passed between the planner's blocks.
+
+Frame: the paper's local frame, x east, y north, z up, metres about the home origin.
+Arrays of 3-vectors are (x_m, y_m, z_m) rows.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MonitorState:
+    """The monitor at the start of a slot."""
+
+    t_s: float
+    position_m: np.ndarray  # (3,)
+    velocity_m_s: np.ndarray  # (3,)
+    battery_j: float
+
+
+@dataclass(frozen=True)
+class TargetObservation:
+    """One measurement of the target's position (and optionally velocity)."""
+
+    t_s: float
+    position_m: np.ndarray  # (3,)
+    sigma_m: float = 1.0
+    velocity_m_s: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class TargetForecast:
+    """Predicted target positions at the ends of the next L slots."""
+
+    t_s: np.ndarray  # (L,)
+    position_m: np.ndarray  # (L, 3)
+    sigma_m: np.ndarray  # (L,) 1-sigma horizontal position uncertainty
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planned trajectory over the horizon: states 0..L (0 = now), accelerations 0..L-1."""
+
+    position_m: np.ndarray  # (L + 1, 3)
+    velocity_m_s: np.ndarray  # (L + 1, 3)
+    accel_m_s2: np.ndarray  # (L, 3)
+
+    @property
+    def horizon(self) -> int:
+        return int(self.accel_m_s2.shape[0])
+
+
+class PlanStatus(enum.Enum):
+    CONVERGED = "converged"  # SCA met its tolerance
+    MAX_ITER = "max_iter"  # iteration cap reached; best iterate returned
+    DEADLINE = "deadline"  # time budget spent; best iterate returned
+    FALLBACK = "fallback"  # no solve succeeded; shifted previous plan returned
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    status: PlanStatus
+    plan: Plan
+    objective_j: float  # surrogate objective of the returned iterate (19)
+    energy_j: float  # planned propulsion energy over the horizon (surrogate)
+    disguise_m2: float  # sum of f_t over the horizon (exact (3))
+    iterations: int
+    solve_time_s: float  # wall time of the whole SCA loop, modelling included
+    solver_time_s: float  # of which inside the conic solver
+    slack_dist_m: float  # max elastic slack used on the distance band
+    slack_energy_j: float  # elastic slack used on the reserve constraint
+    objective_history: tuple[float, ...] = field(default_factory=tuple)
+    message: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.status is not PlanStatus.FALLBACK
+
+
+@dataclass
+class MissionLog:
+    """A closed-loop mission, one row per slot plus the end state (row K).
+
+    Row k is the state at the start of slot k (t_s = k * slot_s); accel_m_s2[k] is
+    the acceleration applied during slot k; the last row is the end state, whose
+    acceleration is zero and for which no energy is counted.
+    """
+
+    slot_s: float
+    t_s: np.ndarray  # (K + 1,)
+    position_m: np.ndarray  # (K + 1, 3)
+    velocity_m_s: np.ndarray  # (K + 1, 3)
+    accel_m_s2: np.ndarray  # (K + 1, 3)
+    target_m: np.ndarray  # (K + 1, 3) TRUE target position
+    battery_j: np.ndarray  # (K + 1,) from the exact model
+    battery_no_harvest_j: np.ndarray  # (K + 1,) same flight, no harvesting
+    power_w: np.ndarray  # (K,) exact propulsion power per slot
+    harvest_w: np.ndarray  # (K,) exact harvest per slot
+    results: list[PlanResult] = field(default_factory=list)  # (K,)
+    notes: list[str] = field(default_factory=list)  # warnings (e.g. reserve unreachable)
+
+    @property
+    def slots(self) -> int:
+        return int(self.power_w.shape[0])

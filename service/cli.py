@@ -1,0 +1,97 @@
+"""The ``shadowwing`` command line. Each subcommand's work lives in its own module;
+this file only declares arguments and dispatches (imports are lazy so that
+``shadowwing --help`` stays fast)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _mu(text: str) -> tuple[float, float]:
+    try:
+        a, b = (float(p) for p in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--mu expects A,B (two numbers), got {text!r}") from exc
+    if a < 0 or b < 0:
+        raise argparse.ArgumentTypeError("--mu weights must be >= 0")
+    return a, b
+
+
+def _horizons(text: str) -> list[int]:
+    try:
+        values = [int(p) for p in text.split(",") if p]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--horizons expects integers, got {text!r}") from exc
+    if not values or min(values) < 2:
+        raise argparse.ArgumentTypeError("--horizons needs integers >= 2")
+    return values
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="shadowwing", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    plan = sub.add_parser("plan", help="run the planner-only closed-loop mission (no I/O)")
+    plan.add_argument("--scenario", default="paper-linear", help="built-in NAME or a TOML FILE")
+    plan.add_argument("--scheme", choices=("proposed", "no-disguise", "offline"),
+                      default="proposed")
+    plan.add_argument("--mu", type=_mu, default=None, help="disguise weights mu1,mu2")
+    plan.add_argument("--horizon", type=int, default=None, help="planning horizon L (slots)")
+    plan.add_argument("--airframe", choices=("fixed-wing", "rotary-wing"), default="fixed-wing")
+    plan.add_argument("--seed", type=int, default=None)
+    plan.add_argument("--out", required=True, help="output directory")
+    plan.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    plan.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    exp = sub.add_parser("experiments", help="reproduce the paper's Section V experiments")
+    exp.add_argument("--out", required=True)
+    exp.add_argument("--quick", action="store_true",
+                     help="short missions and horizons (minutes instead of an hour)")
+
+    bench = sub.add_parser("bench", help="benchmark per-slot planning latency")
+    bench.add_argument("--horizons", type=_horizons, default=[50, 100, 150, 200, 400])
+    bench.add_argument("--slots", type=int, default=None,
+                       help="slots per horizon (default: a full paper-linear mission)")
+    bench.add_argument("--scenario", default="paper-linear")
+    bench.add_argument("--json", default=None, help="write the results to FILE")
+    bench.add_argument("--no-reference", action="store_true",
+                       help="skip the fully converged reference run (no quality gap)")
+
+    sim = sub.add_parser("sim", help="run the simulated autopilot (MAVLink) and target (Zenoh)")
+    sim.add_argument("--flavor", choices=("ardupilot", "px4"), default="ardupilot")
+    sim.add_argument("--mavlink", action="append", required=True,
+                     help="pymavlink connection string; repeat for several endpoints")
+    sim.add_argument("--scenario", default="paper-linear")
+    sim.add_argument("--zenoh-config", default=None, help="Zenoh JSON5 config file")
+    sim.add_argument("--zenoh-listen", default=None,
+                     help="explicit Zenoh listen endpoint, e.g. tcp/127.0.0.1:7447")
+    sim.add_argument("--zenoh-connect", default=None, help="explicit Zenoh connect endpoint")
+    sim.add_argument("--speedup", type=float, default=1.0)
+    sim.add_argument("--airborne", action="store_true", help="start flying at the scenario start")
+    sim.add_argument("--home", default="-35.363261,149.165230,584.0",
+                     help="home LAT,LON,ALT_AMSL (degrees, metres)")
+    sim.add_argument("--signing-key", default=None, help="file holding the MAVLink 2 signing key")
+    sim.add_argument("--seed", type=int, default=None)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command in ("plan", "experiments"):
+        from service import outputs
+
+        return outputs.run_plan(args) if args.command == "plan" else outputs.run_experiments(args)
+    if args.command == "bench":
+        from service import bench
+
+        return bench.run(args)
+    if args.command == "sim":
+        from sim_bridge import runner
+
+        return runner.main(args)
+    raise AssertionError(args.command)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
