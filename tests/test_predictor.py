@@ -1,0 +1,209 @@
+"""planner.predictor: filters, screening of bad observations, noise models."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planner.predictor import (
+    CvKalmanPredictor,
+    ImmPredictor,
+    PredictorError,
+    TargetForecaster,
+    UpdateStatus,
+    make_predictor,
+)
+from planner.settings import ForecastSettings
+from planner.targets import TargetSpec, TargetTrajectory
+from planner.types import TargetObservation
+
+SLOT_S = 0.2
+
+
+class Circle:
+    """A target in a steady coordinated turn (duck-types TargetTrajectory)."""
+
+    def __init__(self, radius_m: float = 60.0, speed_m_s: float = 9.0) -> None:
+        self.radius_m = radius_m
+        self.rate = speed_m_s / radius_m
+
+    def position_m(self, t_s):
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        p = np.column_stack([self.radius_m * np.sin(self.rate * t),
+                             self.radius_m * (1.0 - np.cos(self.rate * t)),
+                             np.full(t.shape, 100.0)])
+        return p if np.ndim(t_s) else p[0]
+
+
+def _feed(predictor, trajectory, slots: int, sigma_m: float = 0.5, seed: int = 0) -> None:
+    rng = np.random.default_rng(seed)
+    for k in range(slots):
+        t = k * SLOT_S
+        z = trajectory.position_m(t) + rng.normal(0.0, sigma_m, 3)
+        assert predictor.update(TargetObservation(t_s=t, position_m=z, sigma_m=sigma_m)).used
+
+
+def _obs(t_s, pos=(0.0, 0.0, 100.0), sigma_m=0.5, vel=None):
+    return TargetObservation(t_s=t_s, position_m=np.asarray(pos, dtype=float), sigma_m=sigma_m,
+                             velocity_m_s=None if vel is None else np.asarray(vel, dtype=float))
+
+
+@pytest.mark.parametrize("kind", ["cv-kalman", "imm"])
+def test_linear_target_small_error_and_growing_sigma(kind):
+    traj = TargetTrajectory(TargetSpec(kind="linear", speed_m_s=9.0, heading_deg=90.0), 40.0)
+    p = make_predictor(kind)
+    _feed(p, traj, 100)
+    t_now = 99 * SLOT_S
+    fc = p.forecast(t_now, SLOT_S, 25)
+    assert fc.position_m.shape == (25, 3) and fc.sigma_m.shape == (25,)
+    np.testing.assert_allclose(fc.t_s, t_now + SLOT_S * np.arange(1, 26))
+    err = np.linalg.norm(fc.position_m - traj.position_m(fc.t_s), axis=1)
+    assert err[0] < 1.5 and err[-1] < 6.0  # 5 s ahead of a 9 m/s target, 0.5 m noise
+    assert abs(fc.position_m[-1, 2] - 100.0) < 2.0
+    assert np.all(np.diff(fc.sigma_m) >= 0) and fc.sigma_m[-1] > 3 * fc.sigma_m[0]
+    _, vel = p.estimate()
+    np.testing.assert_allclose(vel[:2], [9.0, 0.0], atol=0.5)
+
+
+def test_imm_tracks_turning_target_better_than_cv():
+    circle = Circle()
+    rmse = {}
+    for kind in ("cv-kalman", "imm"):
+        p = make_predictor(kind)
+        rng = np.random.default_rng(4)
+        sq = []
+        for k in range(250):
+            t = k * SLOT_S
+            p.update(_obs(t, circle.position_m(t) + rng.normal(0.0, 0.5, 3)))
+            if k >= 50:
+                fc = p.forecast(t, SLOT_S, 10)
+                sq.append(np.sum((fc.position_m - circle.position_m(fc.t_s))[:, :2] ** 2, axis=1))
+        rmse[kind] = np.sqrt(np.mean(sq, axis=0))
+    # Lead 1 s and 2 s: the turn model must clearly win.
+    assert rmse["imm"][4] < 0.8 * rmse["cv-kalman"][4]
+    assert rmse["imm"][9] < 0.8 * rmse["cv-kalman"][9]
+
+
+@pytest.mark.parametrize("kind", ["imm", "cv-kalman", "truth-noise", "growing-noise"])
+def test_forecaster_deterministic_for_seed(kind):
+    traj = TargetTrajectory(TargetSpec(kind="random", seed=5), 30.0)
+
+    def run(seed):
+        f = TargetForecaster(ForecastSettings(kind=kind), traj, seed=seed)
+        return [f.forecast(k * SLOT_S, SLOT_S, 20).position_m for k in range(10, 40, 3)]
+
+    a, b, c = run(1), run(1), run(2)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not all(np.array_equal(x, z) for x, z in zip(a, c, strict=True))
+
+
+def test_noise_models_follow_the_paper():
+    traj = TargetTrajectory(TargetSpec(kind="linear"), 30.0)
+    perfect = TargetForecaster(ForecastSettings(kind="perfect"), traj, seed=0)
+    fc = perfect.forecast(2.0, SLOT_S, 50)
+    np.testing.assert_allclose(fc.position_m, traj.position_m(fc.t_s))
+    assert np.all(fc.sigma_m == 0)
+
+    sigma = 0.5
+    flat = TargetForecaster(ForecastSettings(kind="truth-noise", noise_sigma_m=sigma), traj, 0)
+    grow = TargetForecaster(ForecastSettings(kind="growing-noise", noise_sigma_m=sigma), traj, 0)
+    flat_err, grow_err = [], []
+    for k in range(200):
+        t = k * SLOT_S
+        for f, sink in ((flat, flat_err), (grow, grow_err)):
+            fc = f.forecast(t, SLOT_S, 50)
+            d = fc.position_m - traj.position_m(fc.t_s)
+            assert np.all(d[:, 2] == 0)  # altitude is not perturbed
+            sink.append(d[:, :2])
+    flat_std = np.std(np.array(flat_err), axis=(0, 2))
+    grow_std = np.std(np.array(grow_err), axis=(0, 2))
+    np.testing.assert_allclose(flat_std, sigma, rtol=0.15)
+    lead = SLOT_S * np.arange(1, 51)
+    np.testing.assert_allclose(grow_std, 0.5 * lead * sigma, rtol=0.15)
+    np.testing.assert_allclose(grow.forecast(0.0, SLOT_S, 50).sigma_m, 0.5 * lead * sigma)
+
+
+@pytest.mark.parametrize("kind", ["cv-kalman", "imm"])
+def test_bad_observations_are_rejected_without_corrupting(kind):
+    traj = TargetTrajectory(TargetSpec(kind="linear"), 30.0)
+    clean, dirty = make_predictor(kind), make_predictor(kind)
+    _feed(clean, traj, 30)
+    _feed(dirty, traj, 30)
+    last = 29 * SLOT_S
+    bad = [
+        (_obs(last + 0.1, (math.nan, 0.0, 100.0)), UpdateStatus.INVALID),
+        (_obs(math.inf, (0.0, 0.0, 100.0)), UpdateStatus.INVALID),
+        (_obs(last + 0.1, sigma_m=-1.0), UpdateStatus.INVALID),
+        (_obs(last + 0.1, vel=(1.0, math.nan, 0.0)), UpdateStatus.INVALID),
+        (TargetObservation(t_s=last + 0.1, position_m=np.zeros(2)), UpdateStatus.INVALID),
+        (_obs(last - 1.0, (5.0, 5.0, 100.0)), UpdateStatus.OUT_OF_ORDER),
+        (_obs(last, (500.0, 0.0, 100.0)), UpdateStatus.DUPLICATE),
+        (_obs(last + 0.1, (1e4, -1e4, 100.0)), UpdateStatus.OUTLIER),
+    ]
+    for obs, status in bad:
+        result = dirty.update(obs)
+        assert result.status is status and not result.used and result.reason
+    stale = dirty.update(_obs(last + 0.1, traj.position_m(last + 0.1)), now_s=last + 10.0)
+    assert stale.status is UpdateStatus.STALE
+    assert dirty.last_t_s == clean.last_t_s
+    a, b = clean.forecast(last, SLOT_S, 10), dirty.forecast(last, SLOT_S, 10)
+    np.testing.assert_array_equal(a.position_m, b.position_m)
+    np.testing.assert_array_equal(a.sigma_m, b.sigma_m)
+
+
+def test_repeated_outliers_and_gaps_reset_the_filter():
+    p = ImmPredictor()
+    traj = TargetTrajectory(TargetSpec(kind="linear"), 30.0)
+    _feed(p, traj, 20)
+    t = 19 * SLOT_S
+    statuses = [p.update(_obs(t + SLOT_S * (i + 1), (3000.0, 0.0, 100.0))).status
+                for i in range(p.tuning.max_outliers)]
+    assert statuses[:-1] == [UpdateStatus.OUTLIER] * (p.tuning.max_outliers - 1)
+    assert statuses[-1] is UpdateStatus.RESET
+    pos, _ = p.estimate()
+    np.testing.assert_allclose(pos, [3000.0, 0.0, 100.0], atol=1.0)
+    gap = p.update(_obs(p.last_t_s + 60.0, (0.0, 0.0, 90.0)))
+    assert gap.status is UpdateStatus.RESET and "gap" in gap.reason
+    fc = p.forecast(p.last_t_s, SLOT_S, 30)
+    assert np.all(np.isfinite(fc.position_m)) and np.all(np.isfinite(fc.sigma_m))
+
+
+def test_velocity_observations_and_errors():
+    p = CvKalmanPredictor()
+    with pytest.raises(PredictorError):
+        p.forecast(0.0, SLOT_S, 5)
+    for k in range(5):
+        t = k * SLOT_S
+        assert p.update(_obs(t, (9.0 * t, 0.0, 100.0), vel=(9.0, 0.0, 0.0))).used
+    _, vel = p.estimate()
+    np.testing.assert_allclose(vel, [9.0, 0.0, 0.0], atol=0.5)
+    with pytest.raises(PredictorError):
+        p.forecast(1.0, 0.0, 5)
+    with pytest.raises(PredictorError):
+        p.forecast(1.0, SLOT_S, 0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(kind=st.sampled_from(["cv-kalman", "imm"]),
+       speed=st.floats(0.0, 30.0), heading=st.floats(0.0, 360.0),
+       sigma=st.floats(0.01, 5.0), slots=st.integers(1, 40),
+       lead_slot=st.floats(0.05, 1.0), steps=st.integers(1, 60),
+       ahead=st.floats(0.0, 3.0), seed=st.integers(0, 2**16))
+def test_sigma_non_decreasing_with_lead(kind, speed, heading, sigma, slots, lead_slot, steps,
+                                        ahead, seed):
+    traj = TargetTrajectory(TargetSpec(kind="linear", speed_m_s=speed, heading_deg=heading),
+                            20.0)
+    p = make_predictor(kind)
+    rng = np.random.default_rng(seed)
+    for k in range(slots):
+        t = k * SLOT_S
+        p.update(_obs(t, traj.position_m(t) + rng.normal(0.0, sigma, 3), sigma_m=sigma))
+    fc = p.forecast(p.last_t_s + ahead, lead_slot, steps)
+    assert np.all(np.isfinite(fc.position_m)) and np.all(np.isfinite(fc.sigma_m))
+    assert np.all(fc.sigma_m >= 0)
+    assert np.all(np.diff(fc.sigma_m) >= 0)
