@@ -14,15 +14,18 @@ w = a + g e_z that is perpendicular to the velocity, so
 In level unaccelerated flight n = 1; in a straight climb n = cos(theta); in a level
 turn n = sqrt(1 + a^2/g^2), the special cases the paper combines.
 
-Convex surrogate. n g <= |a_perp| + g cos(theta) <= |a| + g cos(theta) (triangle
-inequality), and (x + y)^2 <= (1 + e) x^2 + (1 + 1/e) y^2 for every e > 0 (Young),
-with equality at e = y / x. Hence, with zeta <= V and xi <= V^3,
+Convex surrogate. Lift is the part of w = a + g e_z perpendicular to v, and the
+orthogonal projection is the closest point: |w_perp|^2 = min_lambda |w - lambda v|^2.
+So for ANY fixed lambda, and any zeta <= V,
 
-    c2 n^2 / V <= c2 [ (1 + e) |v_h|^2 / xi + (1 + 1/e) |a|^2 / (g^2 zeta) ],
+    c2 n^2 / V <= c2 |a + g e_z - lambda v|^2 / (g^2 zeta),
 
-a true upper bound, convex in (v, a, zeta, xi), and tight when e is chosen at the
-SCA linearisation point. The paper's (9) uses e -> coefficients (1, 1), which is not a
-bound in pull-ups (lift then also fights gravity); it is kept as the option "paper".
+a quadratic-over-linear of an affine map of (a, v, zeta): jointly convex, a true
+upper bound everywhere, and tight at the SCA point when lambda = w.v / |v|^2 there
+("projection" bound, the default). The paper's (9) bounds n^2 by
+cos^2(theta) + |a|^2/g^2 instead, which is NOT a bound when lift must also
+accelerate the aircraft upwards (a pull-up, where n^2 = (1 + a/g)^2); it is kept as the
+option "paper" (with the slack xi <= V^3 of (14d) for the cos^2 term).
 """
 
 from __future__ import annotations
@@ -37,7 +40,6 @@ from planner.settings import (
 )
 
 E_Z = np.array([0.0, 0.0, 1.0])
-YOUNG_EPS_RANGE = (0.02, 50.0)
 
 
 def load_factor_sq(v: np.ndarray, a: np.ndarray, gravity_m_s2: float) -> np.ndarray:
@@ -77,46 +79,37 @@ def propulsion_power_w(v: np.ndarray, a: np.ndarray, af: FixedWingSettings,
     return count_power(thrust_power_w(v, a, af), mode)
 
 
-def young_eps(v: np.ndarray, a: np.ndarray, gravity_m_s2: float) -> np.ndarray:
-    """The Young parameter e = (|a|/g) / cos(theta) that makes the surrogate tight."""
+def projection_lambda(v: np.ndarray, a: np.ndarray, gravity_m_s2: float) -> np.ndarray:
+    """lambda = (a + g e_z).v / |v|^2: the projection bound is tight at (v, a)."""
     v = np.asarray(v, dtype=float)
-    speed = np.maximum(np.linalg.norm(v, axis=-1), 1e-9)
-    cos_theta = np.linalg.norm(v[..., :2], axis=-1) / speed
-    ratio = np.linalg.norm(a, axis=-1) / gravity_m_s2
-    eps = ratio / np.maximum(cos_theta, 1e-3)
-    return np.clip(eps, *YOUNG_EPS_RANGE)
-
-
-def load_factor_coefficients(eps: np.ndarray, bound: str) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients (alpha, beta) of cos^2(theta) and |a|^2/g^2 in the load-factor bound."""
-    eps = np.asarray(eps, dtype=float)
-    if bound == "young":
-        return 1.0 + eps, 1.0 + 1.0 / eps
-    if bound == "paper":
-        return np.ones_like(eps), np.ones_like(eps)
-    raise ValueError(f"unknown load-factor bound {bound!r}")
+    w = np.asarray(a, dtype=float) + gravity_m_s2 * E_Z
+    return np.sum(w * v, axis=-1) / np.maximum(np.sum(v * v, axis=-1), 1e-12)
 
 
 def surrogate_thrust_power_w(v: np.ndarray, a: np.ndarray, af: FixedWingSettings,
-                             eps: np.ndarray | float | None = None,
-                             bound: str = "young") -> np.ndarray:
-    """The program's upper bound (13) of F V with zeta = V, xi = V^3 (their optimum).
+                             v_ref: np.ndarray | None = None, a_ref: np.ndarray | None = None,
+                             bound: str = "projection") -> np.ndarray:
+    """The program's upper bound (13) of F V at (v, a), linearised at (v_ref, a_ref)
+    (default: at (v, a) itself, where it is tight), with zeta = V, xi = V^3.
 
-    ``eps`` defaults to the tight value at (v, a). The m a.v term is exact here; in
-    the program it is the telescoped form, equal at the linearisation point.
+    The m a.v term is exact here; in the program it is the telescoped form, equal at
+    the linearisation point and above it elsewhere.
     """
     v = np.asarray(v, dtype=float)
     a = np.asarray(a, dtype=float)
+    g = af.gravity_m_s2
     speed = np.maximum(np.linalg.norm(v, axis=-1), 1e-9)
-    if eps is None:
-        eps = young_eps(v, a, af.gravity_m_s2)
-    alpha, beta = load_factor_coefficients(np.broadcast_to(eps, speed.shape), bound)
-    vh_sq = np.sum(v[..., :2] ** 2, axis=-1)
-    a_sq = np.sum(a * a, axis=-1)
-    return (af.c1_kg_m * speed**3
-            + af.c2_kg_m3_s4 * (alpha * vh_sq / speed**3
-                                + beta * a_sq / (af.gravity_m_s2**2 * speed))
-            + af.mass_kg * af.gravity_m_s2 * v[..., 2] + af.mass_kg * np.sum(a * v, axis=-1))
+    if bound == "projection":
+        lam = projection_lambda(v if v_ref is None else v_ref, a if a_ref is None else a_ref, g)
+        u = a + g * E_Z - lam[..., None] * v
+        induced = np.sum(u * u, axis=-1) / (g**2 * speed)
+    elif bound == "paper":
+        induced = (np.sum(v[..., :2] ** 2, axis=-1) / speed**3
+                   + np.sum(a * a, axis=-1) / (g**2 * speed))
+    else:
+        raise ValueError(f"unknown load-factor bound {bound!r}")
+    return (af.c1_kg_m * speed**3 + af.c2_kg_m3_s4 * induced
+            + af.mass_kg * g * v[..., 2] + af.mass_kg * np.sum(a * v, axis=-1))
 
 
 def level_flight_power_w(speed_m_s: np.ndarray | float, af: FixedWingSettings) -> np.ndarray:

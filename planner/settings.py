@@ -37,10 +37,10 @@ POWER_MODES = ("clip", "abs", "signed")
 neither regenerates nor brakes electrically; the default), ``abs`` = |F| V (the
 paper's (8)), ``signed`` = F V (descents generate power; unphysical)."""
 
-LOAD_FACTOR_BOUNDS = ("young", "paper")
-"""Convex bound of the load factor in the surrogate power: ``young`` is a true upper
-bound of the exact load factor (see planner/power.py); ``paper`` is the paper's
-kappa^2 <= cos^2(theta) + |a|^2/g^2, which is NOT a bound in pull-ups."""
+LOAD_FACTOR_BOUNDS = ("projection", "paper")
+"""Convex bound of the load factor in the surrogate power: ``projection`` is a true
+upper bound of the exact load factor, tight at the SCA point (see planner/power.py);
+``paper`` is the paper's kappa^2 <= cos^2(theta) + |a|^2/g^2, NOT a bound in pull-ups."""
 
 SOLAR_BOUNDS = ("tangent", "paper")
 """Linear solar harvest used by the program: ``tangent`` is derived from (5) and
@@ -146,7 +146,7 @@ class PlannerSettings:
     z_min_m: float = 101.0  # z_l; must be above the target altitude H
     z_max_m: float = 400.0  # ceiling; also the top of the solar bound's validity range
     power_mode: str = "clip"
-    load_factor_bound: str = "young"
+    load_factor_bound: str = "projection"
     # SCA (Algorithm 1)
     sca_tol: float = 1e-4  # relative objective change that ends the SCA loop
     sca_max_iter: int = 30
@@ -158,8 +158,11 @@ class PlannerSettings:
     # of the predicted target position, capped at margin_max_m.
     margin_sigmas: float = 2.0
     margin_max_m: float = 4.0
+    # Credit the kinetic energy left at the horizon's end (an MPC terminal cost;
+    # without it every plan brakes at its end to "spend" its kinetic energy).
+    terminal_kinetic_credit: bool = True
     # Solver
-    solver_tol: float = 1e-7
+    solver_tol: float = 1e-6
     time_budget_s: float | None = None  # anytime mode: stop SCA when spent (None = no deadline)
 
     def __post_init__(self) -> None:

@@ -1,0 +1,134 @@
+"""The planner-only closed-loop mission (Algorithm 1 slot by slot) and the offline
+variant (L = N, perfect knowledge), on the exact discrete model. No I/O.
+
+Each slot: forecast the target, plan, apply the first acceleration through the exact
+dynamics (1a)-(1b), and book energy with the EXACT power and harvest models. All
+figures a caller derives from the returned log are thus on the true target and the
+exact model, whatever approximations the planner used.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from planner.mpc import MpcPlanner
+from planner.power import level_flight_power_w, propulsion_power_w, rotary_power_w, solar_power_w
+from planner.predictor import TargetForecaster
+from planner.sca import clip_accel, rollout
+from planner.scenarios import Scenario
+from planner.targets import TargetTrajectory
+from planner.types import MissionLog, MonitorState, PlanResult, TargetForecast
+
+SCHEMES = ("proposed", "no-disguise", "offline")
+AIRFRAMES = ("fixed-wing", "rotary-wing")
+
+
+def reserve_outlook(scenario: Scenario, slots: int) -> str | None:
+    """A warning when honest physics cannot keep the battery reserve (model-notes 6).
+
+    Following a target at speed U needs at least the level-flight power at the best
+    speed the monitor can hold on average (>= U: it must keep up); the budget is the
+    consumable energy plus the harvest at the start altitude. Returns None if the
+    reserve looks keepable.
+    """
+    af, st = scenario.vehicle.airframe, scenario.planner
+    duration = slots * st.slot_s
+    speeds = np.linspace(max(af.v_min_m_s, scenario.target.speed_m_s), af.v_max_m_s, 500)
+    need_w = float(np.min(level_flight_power_w(speeds, af)))
+    harvest_w = float(solar_power_w(scenario.start.z_m, scenario.vehicle.solar))
+    battery = scenario.vehicle.battery
+    start_j = battery.capacity_j if scenario.start.battery_j is None else scenario.start.battery_j
+    budget_w = (start_j - battery.reserve_j) / duration + harvest_w
+    if need_w <= budget_w:
+        return None
+    return (f"battery reserve cannot be kept: following a {scenario.target.speed_m_s:g} m/s "
+            f"target for {duration:g} s needs at least {need_w:.0f} W mean propulsion "
+            f"power (level flight at the best speed), but the budget above the reserve "
+            f"({battery.reserve_j:.0f} J) is {budget_w:.0f} W including {harvest_w:.0f} W of "
+            f"harvest. The planner will minimise the shortfall (elastic reserve constraint) "
+            f"and report it as reserve_violation_J; a daemon must RTL or land.")
+
+
+def run_mission(scenario: Scenario, scheme: str = "proposed",
+                mu: tuple[float, float] | None = None, horizon: int | None = None,
+                airframe: str = "fixed-wing", seed: int | None = None,
+                progress: Callable[[int, int], None] | None = None,
+                slots: int | None = None, max_iter: int | None = None,
+                tol: float | None = None) -> MissionLog:
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+    if airframe not in AIRFRAMES:
+        raise ValueError(f"airframe must be one of {AIRFRAMES}, got {airframe!r}")
+    st = scenario.planner
+    dt = st.slot_s
+    K = scenario.slots if slots is None else int(slots)
+    if scheme == "no-disguise":
+        mu = (0.0, 0.0)
+    seed = scenario.seed if seed is None else seed
+    trajectory = TargetTrajectory(scenario.target, scenario.duration_s + 60.0)
+    start = scenario.start
+    battery = scenario.vehicle.battery
+    q = np.array([start.x_m, start.y_m, start.z_m], dtype=float)
+    v = np.array([start.vx_m_s, start.vy_m_s, start.vz_m_s], dtype=float)
+    e0 = battery.capacity_j if start.battery_j is None else float(start.battery_j)
+
+    notes: list[str] = []
+    warning = reserve_outlook(scenario, K) if airframe == "fixed-wing" else None
+    if warning:
+        notes.append(warning)
+
+    results: list[PlanResult] = []
+    if scheme == "offline":
+        planner = MpcPlanner(st, scenario.vehicle, airframe=airframe, rotary=scenario.rotary,
+                             horizon=K, mu=mu)
+        t_ahead = dt * np.arange(1, K + 1)
+        forecast = TargetForecast(t_ahead, trajectory.position_m(t_ahead), np.zeros(K))
+        result = planner.step(MonitorState(0.0, q, v, e0), forecast,
+                              max_iter=max_iter if max_iter is not None else 3 * st.sca_max_iter,
+                              tol=tol)
+        results.append(result)
+        accel = clip_accel(result.plan.accel_m_s2, planner.sca.a_max)
+        if progress:
+            progress(K, K)
+    else:
+        L = int(horizon or st.horizon)
+        planner = MpcPlanner(st, scenario.vehicle, airframe=airframe, rotary=scenario.rotary,
+                             horizon=L, mu=mu)
+        forecaster = TargetForecaster(scenario.forecast, trajectory, seed)
+        accel = np.zeros((K, 3))
+        qk, vk, ek = q.copy(), v.copy(), e0
+        for k in range(K):
+            t = k * dt
+            forecast = forecaster.forecast(t, dt, L)
+            result = planner.step(MonitorState(t, qk, vk, ek), forecast,
+                                  max_iter=max_iter, tol=tol)
+            results.append(result)
+            a = clip_accel(result.plan.accel_m_s2[0], planner.sca.a_max)
+            accel[k] = a
+            power = _exact_power(vk[None], a[None], scenario, airframe)[0]
+            ek += (float(solar_power_w(qk[2], scenario.vehicle.solar)) - power) * dt
+            qk = qk + vk * dt + 0.5 * a * dt**2
+            vk = vk + a * dt
+            if progress:
+                progress(k + 1, K)
+
+    executed = rollout(q, v, accel, dt)
+    power_w = _exact_power(executed.velocity_m_s[:-1], accel, scenario, airframe)
+    harvest_w = solar_power_w(executed.position_m[:-1, 2], scenario.vehicle.solar)
+    net = np.concatenate([[0.0], np.cumsum((harvest_w - power_w) * dt)])
+    spent = np.concatenate([[0.0], np.cumsum(-power_w * dt)])
+    t_s = dt * np.arange(K + 1)
+    return MissionLog(
+        slot_s=dt, t_s=t_s, position_m=executed.position_m, velocity_m_s=executed.velocity_m_s,
+        accel_m_s2=np.vstack([accel, np.zeros((1, 3))]), target_m=trajectory.position_m(t_s),
+        battery_j=e0 + net, battery_no_harvest_j=e0 + spent, power_w=power_w,
+        harvest_w=harvest_w, results=results, notes=notes)
+
+
+def _exact_power(v: np.ndarray, a: np.ndarray, scenario: Scenario, airframe: str) -> np.ndarray:
+    mode = scenario.planner.power_mode
+    if airframe == "fixed-wing":
+        return propulsion_power_w(v, a, scenario.vehicle.airframe, mode)
+    return rotary_power_w(np.linalg.norm(v[:, :2], axis=1), v[:, 2], scenario.rotary, mode)

@@ -1,0 +1,335 @@
+"""The per-slot convex subproblem (19), described once as a cvxpy DPP problem.
+
+Only numbers change between SCA iterations and slots: every linearisation point,
+the forecast, the current state and the energy budget are ``cp.Parameter``s, so
+cvxpy compiles the problem once and Clarabel re-solves it.
+
+Indexing over a horizon of L slots: state 0 is now (q0, v0, known); decisions are
+the accelerations a_0..a_{L-1}; states q_1..q_L and v_1..v_L follow from (12c)-(12d).
+Slot k's power uses (v_k, a_k). Positions are relative to q0 (numerical scaling).
+
+Soundness (every convexification is a valid bound at every point, tight at the
+linearisation point, so each subproblem is an inner approximation of (12) and the
+SCA objective is non-increasing):
+- (15a) zeta_k <= Gamma1(v_k) and the speed/pitch bounds (12g) on Gamma1.
+- (15b) xi_k <= Gamma2(v_k).
+- (15c) with the gradient corrected: d_hat = n_k . (q_k - b_k), n_k the unit vector
+  from b_k to q_k^(l).
+- Load factor: the projection bound of planner/power.py (a true upper bound, tight
+  at the linearisation point); the paper's (9) as the option ``paper``.
+- m a.v: per slot, m a_k.v_k = m/(2 delta) (|v_{k+1}|^2 - |v_k|^2) - m delta/2 |a_k|^2
+  (exact under (12d)); the two concave terms are replaced by their tangents (upper
+  bounds). Power is then counted as max(0, P_hat) (``clip``) or P_hat (``signed``).
+- Solar: a line below (5) on [z_min, z_max] (planner/power.py).
+- Disguise: -f is replaced by minus its tangent (f convex, so an upper bound of -f).
+
+Elastic slack: the distance band carries a per-slot slack s_d >= 0 and the reserve
+constraint a scalar slack s_E >= 0 (J), both penalised in the objective and
+reported, so a noisy forecast or an unkeepable reserve never makes the loop fail.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from planner.settings import PlannerSettings, RotaryWingSettings, VehicleModel
+
+K_XI = 100.0  # xi (~ V^3, up to 27 000) is carried in units of 100 m^3/s^3
+K_E = 1000.0  # battery energy is carried in kJ
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """Numbers that define one subproblem instance (absolute paper frame)."""
+
+    q0: np.ndarray  # (3,)
+    v0: np.ndarray  # (3,)
+    battery_above_reserve_j: float
+    target_m: np.ndarray  # (L, 3) forecast b_1..b_L
+    margin_m: np.ndarray  # (L,) band tightening from the forecast uncertainty
+    ref_position_m: np.ndarray  # (L + 1, 3) the previous iterate q^(l), row 0 = q0
+    ref_velocity_m_s: np.ndarray  # (L + 1, 3) v^(l), row 0 = v0
+    ref_accel_m_s2: np.ndarray  # (L, 3) a^(l)
+    solar_slope_w_m: float
+    solar_intercept_w: float
+
+
+class SubProblem:
+    """Problem (19) for one airframe, horizon and settings; call ``solve(lin)``."""
+
+    def __init__(self, settings: PlannerSettings, vehicle: VehicleModel,
+                 airframe: str = "fixed-wing", rotary: RotaryWingSettings | None = None,
+                 horizon: int | None = None, mu: tuple[float, float] | None = None) -> None:
+        self.settings = settings
+        self.vehicle = vehicle
+        self.airframe = airframe
+        self.rotary = rotary or RotaryWingSettings()
+        self.L = L = int(horizon or settings.horizon)
+        self.mu = mu if mu is not None else (settings.mu_horizontal, settings.mu_vertical)
+        af = vehicle.airframe
+        dt = settings.slot_s
+        m = af.mass_kg if airframe == "fixed-wing" else self.rotary.mass_kg
+        g = af.gravity_m_s2
+        self._m, self._g, self._dt = m, g, dt
+
+        # ---- variables ------------------------------------------------------------
+        self.A = A = cp.Variable((L, 3), name="a")  # a_0..a_{L-1}
+        self.V = V = cp.Variable((L, 3), name="v")  # v_1..v_L
+        self.Q = Q = cp.Variable((L, 3), name="q")  # q_1..q_L relative to q0
+        self.p = p = cp.Variable(L, name="p")  # slot power epigraph, W
+        self.e = e = cp.Variable(L, name="e")  # battery above reserve after slot k, kJ
+        self.s_d = s_d = cp.Variable(L, nonneg=True, name="s_d")
+        self.s_e = s_e = cp.Variable(nonneg=True, name="s_e")  # kJ
+
+        # ---- parameters -----------------------------------------------------------
+        P = cp.Parameter
+        self.v0 = P(3, name="v0")
+        self.e0 = P(name="e0")  # kJ
+        self.B = P((L, 3), name="b")
+        self.Nrm = P((L, 3), name="n")
+        self.nb = P(L, name="nb")
+        self.dmax = P(L, nonneg=True, name="dmax")
+        self.dmin = P(L, name="dmin")
+        self.zmin = P(name="zmin")
+        self.zmax = P(name="zmax")
+        self.sol_slope = P(name="sol_slope")
+        self.sol_int = P(name="sol_int")
+        self.Fh = P((L, 2), name="fh")
+        self.Fz = P(L, name="fz")
+        self.obj_const = P(name="obj_const")
+        self.lin_a = P((L, 3), name="lin_a")
+        self.pconst = P(L, name="pconst")
+
+        cons: list[cp.Constraint] = []
+        v_prev = cp.vstack([cp.reshape(self.v0, (1, 3), order="C"), V[:-1]])  # v_0..v_{L-1}
+        q_prev = cp.vstack([np.zeros((1, 3)), Q[:-1]])  # q_0..q_{L-1}
+        cons += [V == v_prev + dt * A,  # (12d)
+                 Q == q_prev + dt * v_prev + 0.5 * dt**2 * A]  # (12c)
+        a_max = af.a_max_m_s2 if airframe == "fixed-wing" else self.rotary.a_max_m_s2
+        v_max = af.v_max_m_s if airframe == "fixed-wing" else self.rotary.v_max_m_s
+        cons += [cp.norm(A, 2, axis=1) <= a_max, cp.norm(V, 2, axis=1) <= v_max]  # (12e)
+
+        # distance band (12f), (16c) with elastic slack, altitude (12f)
+        cons += [cp.norm(Q - self.B, 2, axis=1) <= self.dmax + s_d,
+                 cp.sum(cp.multiply(self.Nrm, Q), axis=1) - self.nb >= self.dmin - s_d,
+                 Q[:, 2] >= self.zmin, Q[:, 2] <= self.zmax]
+
+        if airframe == "fixed-wing":
+            p_hat = self._fixed_wing_power(cons, v_prev)
+        else:
+            p_hat = self._rotary_power(cons, v_prev)
+        cons += [p >= p_hat]
+        if settings.power_mode != "signed":
+            cons += [p >= 0]
+
+        # reserve (18) as a recursion: e_k = e_{k-1} - delta (p_k - Ps_k), e_k >= -s_E
+        z_prev = cp.hstack([np.zeros(1), Q[:-1, 2]])
+        harvest = self.sol_slope * z_prev + self.sol_int
+        e_prev = cp.hstack([cp.reshape(self.e0, (1,), order="C"), e[:-1]])
+        cons += [e == e_prev - (dt / K_E) * (p - harvest), e >= -s_e]
+
+        # objective (19): delta sum (P_hat - f_hat) + penalties
+        z_all = cp.hstack([np.zeros(1), Q[:, 2]])
+        f_lin = (cp.sum(cp.multiply(self.Fh, Q[:, :2]))
+                 + cp.sum(cp.multiply(self.Fz, z_all[1:] - z_all[:-1])))
+        self.energy_expr = dt * cp.sum(p)
+        self.objective_expr = (self.energy_expr - dt * f_lin + self.obj_const
+                               + settings.slack_penalty_dist_per_m * cp.sum(s_d)
+                               + settings.slack_penalty_energy_per_j * K_E * s_e)
+        if settings.terminal_kinetic_credit and airframe == "fixed-wing":
+            # Kinetic energy left at the horizon's end is stored energy, not spent
+            # energy: credit m/2 |v_L|^2 (concave, so its tangent: an upper bound).
+            self.lin_vL = cp.Parameter(3, name="lin_vL")
+            self.objective_expr = self.objective_expr + self.lin_vL @ V[-1]
+        self.problem = cp.Problem(cp.Minimize(self.objective_expr), cons)
+
+    # ---- power surrogates ---------------------------------------------------------
+    def _fixed_wing_power(self, cons: list, v_prev) -> cp.Expression:
+        """P_hat_k of (13) with the load-factor bound and the telescoped m a.v."""
+        L, dt, m, g = self.L, self._dt, self._m, self._g
+        af = self.vehicle.airframe
+        A, V = self.A, self.V
+        Vs = V[:-1]  # v_1..v_{L-1}: power slots 1..L-1 (slot 0 uses the known v0)
+        P = cp.Parameter
+        self.U = P((L, 3), name="u")  # unit vectors of v^(l)_1..v^(l)_L
+        self.s0 = P(nonneg=True, name="s0")  # |v0|
+        self.lin_v = P((L - 1, 3), name="lin_v")  # -m/delta v^(l)_k, k = 1..L-1
+        gamma1 = cp.sum(cp.multiply(self.U, V), axis=1)  # (15a) at v_1..v_L
+        zeta = cp.Variable(L, name="zeta")  # (14c) slack, slots 0..L-1
+        gg = cp.Variable(L, name="gg")  # >= |u_k|^2 / zeta_k (induced-drag term)
+        r = cp.Variable(L - 1, name="r")  # >= |v_k|, k = 1..L-1
+        cons += [gamma1 >= af.v_min_m_s,  # (16a)
+                 V[:, 2] <= af.sin_climb_max * gamma1,  # (1f), (16a)
+                 -V[:, 2] <= af.sin_dive_max * gamma1,  # dive limit (model-notes item 8)
+                 zeta[0] <= self.s0, zeta[1:] <= gamma1[:-1], zeta >= af.v_min_m_s,  # (14e)
+                 cp.norm(Vs, 2, axis=1) <= r]
+        extra = 0
+        if self.settings.load_factor_bound == "projection":
+            self.c0 = P(3, name="c0")  # g e_z - lambda_0 v0
+            self.Lam = P((L - 1, 3), name="lam")  # lambda_k repeated on 3 columns
+            u = cp.vstack([cp.reshape(A[0] + self.c0, (1, 3), order="C"),
+                           A[1:] + np.array([0.0, 0.0, g]) - cp.multiply(self.Lam, Vs)])
+        else:  # the paper's (13): c2 (v_x^2 + v_y^2) / xi + c2 |a|^2 / (g^2 zeta)
+            self.G2 = P((L - 1, 3), name="g2")  # 3 |v| v at v^(l)_k, / K_XI
+            self.g2c = P(L - 1, name="g2c")  # -2 |v|^3 at v^(l)_k, / K_XI
+            xi = cp.Variable(L - 1, name="xi")  # in units of K_XI
+            h = cp.Variable(L - 1, name="h")  # >= |v_h|^2 / xi
+            cons += [xi <= cp.sum(cp.multiply(self.G2, Vs), axis=1) + self.g2c,  # (16b)
+                     xi >= af.v_min_m_s**3 / K_XI,  # (14e)
+                     cp.SOC(xi + h, cp.hstack([2 * Vs[:, :2],
+                                               cp.reshape(xi - h, (L - 1, 1), order="C")]),
+                            axis=1)]
+            u = A
+            extra = cp.hstack([np.zeros(1), (af.c2_kg_m3_s4 / K_XI) * h])
+        cons += [cp.SOC(zeta + gg, cp.hstack([2 * u, cp.reshape(zeta - gg, (L, 1), order="C")]),
+                        axis=1)]
+        kin_next = (m / (2 * dt)) * cp.sum_squares(V, axis=1)  # m/(2 delta) |v_{k+1}|^2
+        lin_a = cp.sum(cp.multiply(self.lin_a, A), axis=1)  # tangent of -m delta/2 |a_k|^2
+        rest = cp.hstack([np.zeros(1),
+                          af.c1_kg_m * 1000.0 * cp.power(r / 10.0, 3) + m * g * Vs[:, 2]
+                          + cp.sum(cp.multiply(self.lin_v, Vs), axis=1)])
+        return (rest + extra + (af.c2_kg_m3_s4 / g**2) * gg + kin_next + lin_a
+                + self.pconst)
+
+    def _rotary_power(self, cons: list, v_prev) -> cp.Expression:
+        """Rotary-wing power (20)+(21) with the SCA bound of the induced term."""
+        L = self.L
+        rw = self.rotary
+        V = self.V
+        P = cp.Parameter
+        self.y_ref = P(L - 1, nonneg=True, name="y_ref")
+        self.vh_ref = P((L - 1, 2), name="vh_ref")  # 2 v_h^(l) / v0^2
+        self.y_const = P(L - 1, name="y_const")
+        Vs = V[:-1]
+        y = cp.Variable(L - 1, name="y")
+        r = cp.Variable(L - 1, name="r")
+        cons += [cp.norm(Vs[:, :2], 2, axis=1) <= r, y >= 1e-3,
+                 # 1/y^2 <= y^2 + |v_h|^2/v0^2, right side linearised (a lower bound)
+                 cp.power(y, -2) <= cp.multiply(2 * self.y_ref, y)
+                 + cp.sum(cp.multiply(self.vh_ref, Vs[:, :2]), axis=1) + self.y_const]
+        parasite = 0.5 * rw.fuselage_drag_ratio * rw.air_density_kg_m3 * rw.rotor_solidity \
+            * rw.disc_area_m2
+        rest = (rw.blade_profile_power_w * (1 + 3 * cp.sum_squares(Vs[:, :2], axis=1)
+                                            / rw.tip_speed_m_s**2)
+                + rw.induced_power_w * y + parasite * 1000.0 * cp.power(r / 10.0, 3)
+                + rw.mass_kg * rw.gravity_m_s2 * Vs[:, 2])
+        return cp.hstack([cp.Constant(np.zeros(1)), rest]) + self.pconst
+
+    # ---- numbers --------------------------------------------------------------------
+    def set_linearisation(self, lin: Linearisation) -> None:
+        from planner.power import projection_lambda
+
+        st, af = self.settings, self.vehicle.airframe
+        L, dt, m, g = self.L, self._dt, self._m, self._g
+        mu1, mu2 = self.mu
+        q0 = lin.q0
+        qr = lin.ref_position_m - q0  # (L+1, 3) relative
+        vr = lin.ref_velocity_m_s
+        ar = lin.ref_accel_m_s2
+        b = lin.target_m - q0
+        self.v0.value = lin.v0
+        self.e0.value = lin.battery_above_reserve_j / K_E
+        self.B.value = b
+        diff = qr[1:] - b
+        dist = np.maximum(np.linalg.norm(diff, axis=1), 1e-6)
+        n = diff / dist[:, None]
+        self.Nrm.value = n
+        self.nb.value = np.sum(n * b, axis=1)
+        margin = np.minimum(lin.margin_m, 0.45 * (st.d_max_m - st.d_min_m))
+        self.dmax.value = st.d_max_m - margin
+        self.dmin.value = st.d_min_m + margin
+        self.zmin.value = st.z_min_m - q0[2]
+        self.zmax.value = st.z_max_m - q0[2]
+        self.sol_slope.value = lin.solar_slope_w_m
+        self.sol_int.value = lin.solar_intercept_w + lin.solar_slope_w_m * q0[2]
+        # disguise tangent f_hat: gradient terms and constants
+        ch = qr[1:, :2] - b[:, :2]
+        dz = qr[1:, 2] - qr[:-1, 2]
+        self.Fh.value = 2 * mu1 * ch
+        self.Fz.value = 2 * mu2 * dz
+        f_const = np.sum(mu1 * np.sum(ch * ch, axis=1) - 2 * mu1 * np.sum(ch * qr[1:, :2], axis=1)
+                         + mu2 * dz**2 - 2 * mu2 * dz * dz)
+        obj_const = -dt * f_const
+        if hasattr(self, "lin_vL"):
+            self.lin_vL.value = -m * vr[L]
+            obj_const += 0.5 * m * float(vr[L] @ vr[L])
+        self.obj_const.value = obj_const
+        # -m delta/2 |a|^2 tangent
+        self.lin_a.value = -m * dt * ar
+        pconst = 0.5 * m * dt * np.sum(ar * ar, axis=1)
+        if self.airframe == "fixed-wing":
+            speed = np.maximum(np.linalg.norm(vr, axis=1), 1e-6)
+            self.U.value = vr[1:] / speed[1:, None]
+            v0 = lin.v0
+            s0 = max(float(np.linalg.norm(v0)), 1e-6)
+            self.s0.value = s0
+            vs, sps = vr[1:L], speed[1:L]
+            self.lin_v.value = -(m / dt) * vs
+            pconst[1:] += (m / (2 * dt)) * np.sum(vs * vs, axis=1)
+            pconst[0] += af.c1_kg_m * s0**3 + m * g * v0[2] - (m / (2 * dt)) * float(v0 @ v0)
+            if st.load_factor_bound == "projection":
+                lam = projection_lambda(vr[:L], ar, g)
+                self.c0.value = np.array([0.0, 0.0, g]) - lam[0] * v0
+                self.Lam.value = np.repeat(lam[1:, None], 3, axis=1)
+            else:
+                self.G2.value = 3 * sps[:, None] * vs / K_XI
+                self.g2c.value = -2 * sps**3 / K_XI
+                pconst[0] += af.c2_kg_m3_s4 * float(np.sum(v0[:2] ** 2)) / s0**3
+        else:
+            rw = self.rotary
+            v0r = rw.induced_velocity_m_s
+            vh = vr[1:L, :2]
+            vh2 = np.sum(vh * vh, axis=1)
+            y_ref = np.sqrt(np.sqrt(1 + vh2**2 / (4 * v0r**4)) - vh2 / (2 * v0r**2))
+            self.y_ref.value = y_ref
+            self.vh_ref.value = 2 * vh / v0r**2
+            self.y_const.value = -y_ref**2 - vh2 / v0r**2
+            # rotary m a.v does not appear in (20)-(21); undo the fixed-wing a-term
+            self.lin_a.value = np.zeros((L, 3))
+            pconst = np.zeros(L)
+            from planner.power import rotary_power_w
+            v0 = lin.v0
+            pconst[0] = float(rotary_power_w(np.linalg.norm(v0[:2]), v0[2], rw, "signed"))
+
+        self.pconst.value = pconst
+
+    def solve(self, lin: Linearisation) -> SolveOutput:
+        self.set_linearisation(lin)
+        tol = self.settings.solver_tol
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # inaccurate: see status
+                self.problem.solve(solver=cp.CLARABEL, warm_start=False, tol_gap_abs=tol,
+                               tol_gap_rel=tol, tol_feas=tol, max_iter=100)
+            status = self.problem.status
+        except cp.error.SolverError as exc:  # numerical failure is a status, not a crash
+            status = f"solver_error: {exc}"
+        wall = time.perf_counter() - t0
+        stats = self.problem.solver_stats
+        solver_time = float(stats.solve_time) if stats and stats.solve_time else wall
+        ok = status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.A.value is not None
+        if not ok or not np.all(np.isfinite(self.A.value)):
+            return SolveOutput(False, str(status), None, np.nan, np.nan, 0.0, 0.0, wall,
+                               solver_time)
+        return SolveOutput(True, str(status), np.array(self.A.value), float(self.problem.value),
+                           float(self.energy_expr.value), float(np.max(self.s_d.value)),
+                           float(self.s_e.value) * K_E, wall, solver_time)
+
+
+@dataclass(frozen=True)
+class SolveOutput:
+    ok: bool
+    status: str
+    accel_m_s2: np.ndarray | None
+    objective_j: float
+    energy_j: float
+    slack_dist_m: float
+    slack_energy_j: float
+    wall_time_s: float
+    solver_time_s: float

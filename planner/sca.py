@@ -1,0 +1,108 @@
+"""The SCA iteration of Algorithm 1 for one slot: linearise at the current iterate,
+solve (19), repeat until the objective stops improving, the cap, or the deadline."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from planner.power import program_solar_line
+from planner.problem import Linearisation, SubProblem
+from planner.types import MonitorState, Plan, PlanResult, PlanStatus, TargetForecast
+
+
+def rollout(q0: np.ndarray, v0: np.ndarray, accel: np.ndarray, slot_s: float) -> Plan:
+    """Exact discrete dynamics (1a)-(1b) from (q0, v0) under ``accel`` (L, 3)."""
+    L = accel.shape[0]
+    vel = np.empty((L + 1, 3))
+    pos = np.empty((L + 1, 3))
+    vel[0], pos[0] = v0, q0
+    for k in range(L):
+        pos[k + 1] = pos[k] + vel[k] * slot_s + 0.5 * accel[k] * slot_s**2
+        vel[k + 1] = vel[k] + accel[k] * slot_s
+    return Plan(position_m=pos, velocity_m_s=vel, accel_m_s2=np.array(accel, dtype=float))
+
+
+def clip_accel(accel: np.ndarray, a_max: float) -> np.ndarray:
+    """Project accelerations onto the ball |a| <= a_max (solver tolerance overshoot)."""
+    norm = np.linalg.norm(accel, axis=-1, keepdims=True)
+    scale = np.minimum(1.0, a_max * (1.0 - 1e-9) / np.maximum(norm, 1e-12))
+    return accel * scale
+
+
+def disguise_m2(plan: Plan, target_m: np.ndarray, mu: tuple[float, float]) -> float:
+    """Sum over the horizon of f_t, (3), against ``target_m`` (L, 3)."""
+    q = plan.position_m
+    horiz = np.sum((q[1:, :2] - target_m[:, :2]) ** 2, axis=1)
+    vert = np.diff(q[:, 2]) ** 2
+    return float(np.sum(mu[0] * horiz + mu[1] * vert))
+
+
+class ScaSolver:
+    """Runs Algorithm 1's inner loop on a compiled ``SubProblem``."""
+
+    def __init__(self, subproblem: SubProblem) -> None:
+        self.sub = subproblem
+        st = subproblem.settings
+        self.a_max = (subproblem.vehicle.airframe.a_max_m_s2 if subproblem.airframe == "fixed-wing"
+                      else subproblem.rotary.a_max_m_s2)
+        self.reserve_j = subproblem.vehicle.battery.reserve_j
+        self.settings = st
+
+    def solve(self, state: MonitorState, forecast: TargetForecast, init_accel: np.ndarray,
+              max_iter: int | None = None, tol: float | None = None,
+              deadline_s: float | None = None) -> PlanResult:
+        """SCA from the initial guess ``init_accel`` (L, 3); ``deadline_s`` is a
+        ``time.perf_counter()`` instant after which no new iteration starts."""
+        st, sub = self.settings, self.sub
+        t_start = time.perf_counter()
+        max_iter = st.sca_max_iter if max_iter is None else max_iter
+        tol = st.sca_tol if tol is None else tol
+        q0 = np.asarray(state.position_m, dtype=float)
+        v0 = np.asarray(state.velocity_m_s, dtype=float)
+        ref = rollout(q0, v0, clip_accel(init_accel, self.a_max), st.slot_s)
+        slope, intercept = program_solar_line(float(q0[2]), st.z_min_m, st.z_max_m,
+                                              sub.vehicle.solar)
+        margin = np.minimum(st.margin_sigmas * np.asarray(forecast.sigma_m), st.margin_max_m)
+        history: list[float] = []
+        best = None
+        status = PlanStatus.MAX_ITER
+        solver_time = 0.0
+        message = ""
+        for _ in range(max_iter):
+            if deadline_s is not None and best is not None and time.perf_counter() >= deadline_s:
+                status = PlanStatus.DEADLINE
+                break
+            lin = Linearisation(
+                q0=q0, v0=v0, battery_above_reserve_j=state.battery_j - self.reserve_j,
+                target_m=forecast.position_m, margin_m=margin,
+                ref_position_m=ref.position_m, ref_velocity_m_s=ref.velocity_m_s,
+                ref_accel_m_s2=ref.accel_m_s2, solar_slope_w_m=slope,
+                solar_intercept_w=intercept)
+            out = sub.solve(lin)
+            solver_time += out.solver_time_s
+            if not out.ok:
+                message = f"subproblem failed: {out.status}"
+                break
+            ref = rollout(q0, v0, clip_accel(out.accel_m_s2, self.a_max), st.slot_s)
+            best = out
+            history.append(out.objective_j)
+            if len(history) >= 2 and abs(history[-2] - history[-1]) <= tol * max(
+                    1.0, abs(history[-1])):
+                status = PlanStatus.CONVERGED
+                break
+        elapsed = time.perf_counter() - t_start
+        if best is None:
+            return PlanResult(status=PlanStatus.FALLBACK, plan=ref, objective_j=float("nan"),
+                              energy_j=float("nan"), disguise_m2=float("nan"), iterations=0,
+                              solve_time_s=elapsed, solver_time_s=solver_time,
+                              slack_dist_m=0.0, slack_energy_j=0.0,
+                              objective_history=tuple(history), message=message)
+        return PlanResult(status=status, plan=ref, objective_j=best.objective_j,
+                          energy_j=best.energy_j,
+                          disguise_m2=disguise_m2(ref, forecast.position_m, sub.mu),
+                          iterations=len(history), solve_time_s=elapsed,
+                          solver_time_s=solver_time, slack_dist_m=best.slack_dist_m,
+                          slack_energy_j=best.slack_energy_j,
+                          objective_history=tuple(history), message=message)
