@@ -1,0 +1,249 @@
+"""The stand-in target UAV: its motion, published as tracks over Zenoh.
+
+Motion comes from ``planner.targets.TargetTrajectory`` (local frame x east, y north,
+z up, metres about home) and is converted to geodetic about ``home = (lat_deg,
+lon_deg, alt_m AMSL)`` with ``pymap3d.enu2geodetic``. pymap3d works with heights on the
+WGS-84 ellipsoid; we pass the home AMSL altitude as h0 and read the result as AMSL,
+which is exact up to the geoid's slope over the flight area (centimetres).
+
+Each tick publishes ``service.tracks.encode_track(...)`` on
+``shadowwing/tracks/<target_id>``:
+
+* ``stamp_s`` = (Unix time at ``start()`` minus mission time at ``start()``) + mission
+  time of the fix. With the default real-time clock this is ``time.time()`` at
+  publish; with a sped-up mission clock the stamps advance at the mission rate, so
+  their age stays consistent with a daemon that shares that clock.
+* position = truth + N(0, noise_sigma_m^2) on east and north (altitude exact),
+  ``pos_sigma_m`` = noise_sigma_m; velocity (NED) is the true velocity.
+* with probability ``dropout_prob`` a tick publishes nothing.
+
+Noise and dropouts come from one generator seeded with ``seed``: the same ticks give
+the same sequence. This module and the daemon's Zenoh adapter are the only importers
+of zenoh. Run ``python -m sim_bridge.target --help`` for the stand-alone publisher.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+import pymap3d
+import zenoh
+
+from planner.targets import TARGET_KINDS, TargetSpec, TargetTrajectory
+from service.tracks import Track, TrackError, track_key
+from sim_bridge.zenoh_config import make_config
+
+log = logging.getLogger(__name__)
+
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # lat_deg, lon_deg, alt_m AMSL
+
+
+class TargetPublisher:
+    """Publishes a target trajectory as tracks at ``rate_hz`` on its own thread."""
+
+    def __init__(self, trajectory: TargetTrajectory, home: tuple[float, float, float],
+                 zenoh_config: str | None = None, listen: str | None = None,
+                 connect: str | None = None, rate_hz: float = 10.0,
+                 target_id: str = "target-1", seed: int = 0,
+                 clock: Callable[[], float] | None = None, noise_sigma_m: float = 0.0,
+                 dropout_prob: float = 0.0) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz!r}")
+        if not noise_sigma_m >= 0:
+            raise ValueError(f"noise_sigma_m must be >= 0, got {noise_sigma_m!r}")
+        if not 0 <= dropout_prob < 1:
+            raise ValueError(f"dropout_prob must be in [0, 1), got {dropout_prob!r}")
+        if len(home) != 3:
+            raise ValueError("home must be (lat_deg, lon_deg, alt_m)")
+        self.trajectory = trajectory
+        self.home = (float(home[0]), float(home[1]), float(home[2]))
+        self.zenoh_config = zenoh_config
+        self.listen = listen
+        self.connect = connect
+        self.rate_hz = float(rate_hz)
+        self.target_id = target_id
+        self.key = track_key(target_id)
+        self.seed = int(seed)
+        self.noise_sigma_m = float(noise_sigma_m)
+        self.dropout_prob = float(dropout_prob)
+        self._rng = np.random.default_rng(self.seed)
+        self._user_clock = clock
+        self._clock: Callable[[], float] = clock or (lambda: 0.0)
+        self._epoch_s = 0.0
+        self._session: zenoh.Session | None = None
+        self._publisher: zenoh.Publisher | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self.published = 0
+        self.dropped = 0
+        self.last_error: str | None = None
+        # Fail here, not on the thread, for a bad target_id or home.
+        self.sample_at(0.0, noise=False).to_bytes()
+
+    # -- pure part -------------------------------------------------------------------
+    def sample_at(self, t_s: float, noise: bool = True) -> Track:
+        """The track of mission time t_s (noise drawn from the seeded generator)."""
+        pos = np.asarray(self.trajectory.position_m(t_s), dtype=float)
+        vel = np.asarray(self.trajectory.velocity_m_s(t_s), dtype=float)
+        east, north, up = float(pos[0]), float(pos[1]), float(pos[2])
+        if noise and self.noise_sigma_m > 0:
+            de, dn = self._rng.normal(0.0, self.noise_sigma_m, size=2)
+            east, north = east + float(de), north + float(dn)
+        lat, lon, alt = pymap3d.enu2geodetic(east, north, up, *self.home)
+        return Track(target_id=self.target_id, stamp_s=self._epoch_s + float(t_s),
+                     lat_deg=float(lat), lon_deg=float(lon), alt_m=float(alt),
+                     vn_m_s=float(vel[1]), ve_m_s=float(vel[0]), vd_m_s=-float(vel[2]),
+                     pos_sigma_m=self.noise_sigma_m)
+
+    # -- lifecycle -------------------------------------------------------------------
+    @property
+    def epoch_s(self) -> float:
+        """Unix time of mission time 0 (set by start()); stamp_s = epoch_s + mission t."""
+        return self._epoch_s
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self) -> None:
+        """Open the Zenoh session and start publishing (raises zenoh.ZError on failure)."""
+        with self._lock:
+            if self._thread is not None:
+                raise RuntimeError("TargetPublisher already started")
+            if self._user_clock is None:
+                t0 = time.monotonic()
+                self._clock = lambda: time.monotonic() - t0
+            self._epoch_s = time.time() - self._clock()
+            config = make_config(self.zenoh_config, self.listen, self.connect)
+            self._session = zenoh.open(config)
+            try:
+                self._publisher = self._session.declare_publisher(
+                    self.key, encoding=zenoh.Encoding.APPLICATION_JSON)
+            except Exception:
+                self._session.close()
+                self._session = None
+                raise
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name=f"target-{self.target_id}",
+                                            daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the thread, undeclare and close the session. Idempotent."""
+        with self._lock:
+            self._stop.set()
+            thread, self._thread = self._thread, None
+            if thread is not None and thread is not threading.current_thread():
+                thread.join(timeout=5.0)
+            publisher, self._publisher = self._publisher, None
+            session, self._session = self._session, None
+            for closer in (publisher.undeclare if publisher else None,
+                           session.close if session else None):
+                if closer is None:
+                    continue
+                try:
+                    closer()
+                except Exception as exc:  # closing must not fail the caller's shutdown
+                    log.warning("target publisher: error while closing: %s", exc)
+
+    def __enter__(self) -> TargetPublisher:
+        self.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop()
+
+    # -- the thread ------------------------------------------------------------------
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        next_tick = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self._tick()
+            except (TrackError, zenoh.ZError) as exc:
+                self.last_error = str(exc)
+                log.error("target publisher: %s", exc)
+            next_tick += period
+            delay = next_tick - time.monotonic()
+            if delay < -period:  # fell behind (suspended?): do not burst to catch up
+                next_tick = time.monotonic()
+                delay = 0.0
+            if delay > 0:
+                self._stop.wait(delay)
+
+    def _tick(self) -> None:
+        publisher = self._publisher
+        if publisher is None:
+            return
+        t = self._clock()
+        if self.dropout_prob > 0 and self._rng.random() < self.dropout_prob:
+            self.dropped += 1
+            return
+        publisher.put(self.sample_at(t).to_bytes())
+        self.published += 1
+
+
+# -- stand-alone entry point ---------------------------------------------------------
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = [float(p) for p in text.split(",")]
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError("home must be LAT_DEG,LON_DEG,ALT_M")
+    return parts[0], parts[1], parts[2]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m sim_bridge.target",
+                                description="Publish a simulated target's tracks over Zenoh.")
+    p.add_argument("--config", help="Zenoh JSON5 config file")
+    p.add_argument("--listen", help="endpoint(s) to listen on, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--connect", help="endpoint(s) to connect to")
+    p.add_argument("--rate", type=float, default=10.0, help="publish rate, Hz")
+    p.add_argument("--duration", type=float, default=None,
+                   help="seconds to run (default: until SIGINT/SIGTERM)")
+    p.add_argument("--target-id", default="target-1")
+    p.add_argument("--kind", choices=[k for k in TARGET_KINDS if k != "waypoints"],
+                   default="linear")
+    p.add_argument("--speed", type=float, default=9.0, help="m/s")
+    p.add_argument("--heading", type=float, default=90.0, help="deg clockwise from north")
+    p.add_argument("--altitude", type=float, default=100.0, help="m above home")
+    p.add_argument("--home", type=_home, default=DEFAULT_HOME, help="LAT_DEG,LON_DEG,ALT_M")
+    p.add_argument("--noise", type=float, default=0.0, help="position noise sigma, m")
+    p.add_argument("--dropout", type=float, default=0.0, help="probability of a skipped tick")
+    p.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    spec = TargetSpec(kind=args.kind, speed_m_s=args.speed, heading_deg=args.heading,
+                      altitude_m=args.altitude, seed=args.seed)
+    trajectory = TargetTrajectory(spec, args.duration or 600.0)
+    publisher = TargetPublisher(trajectory, args.home, zenoh_config=args.config,
+                                listen=args.listen, connect=args.connect, rate_hz=args.rate,
+                                target_id=args.target_id, seed=args.seed,
+                                noise_sigma_m=args.noise, dropout_prob=args.dropout)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    publisher.start()
+    print(f"READY {publisher.key}", flush=True)
+    try:
+        done.wait(args.duration)
+    finally:
+        publisher.stop()
+    print(f"STOPPED published={publisher.published} dropped={publisher.dropped}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
