@@ -1,0 +1,278 @@
+"""``shadowwing sim``: the plant, the autopilot, the MAVLink endpoint(s) and the target
+publisher, run together against a monotonic clock scaled by ``--speedup``.
+
+In-process use (tests, ``shadowwing demo``)::
+
+    from sim_bridge.runner import SimOptions, run_sim
+    with run_sim(SimOptions(flavor="px4", mavlink=["udpout:127.0.0.1:14540"])) as sim:
+        ...  # sim.state, sim.sim_time_s, sim.mode_name, sim.armed
+
+Everything runs on one worker thread (plus the target publisher's own thread), so the
+plant, the autopilot and the sockets need no locks; ``stop()`` ends the thread and
+closes every socket. ``main(args)`` adds SIGINT/SIGTERM handling and prints one
+``shadowwing sim: ready`` line on stdout once the endpoints are open.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+from planner.scenarios import Scenario
+from planner.targets import TargetTrajectory
+from sim_bridge.autopilot import Autopilot
+from sim_bridge.plant import FixedWingPlant, PlantSettings, PlantState
+
+log = logging.getLogger(__name__)
+DEFAULT_HOME = (-35.363261, 149.165230, 584.0)
+
+
+class SimError(RuntimeError):
+    """The simulator could not be configured or started."""
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    flavor: str = "ardupilot"
+    mavlink: tuple[str, ...] | list[str] = ("udpout:127.0.0.1:14550",)
+    scenario: Scenario | str = "paper-linear"
+    home: tuple[float, float, float] = DEFAULT_HOME
+    speedup: float = 1.0
+    airborne: bool = False
+    signing_key_file: str | None = None
+    zenoh_config: str | None = None
+    zenoh_listen: str | None = None
+    zenoh_connect: str | None = None
+    target: bool = True  # start the Zenoh target publisher if sim_bridge.target exists
+    seed: int | None = None
+    params: dict[str, float] = field(default_factory=dict)  # autopilot parameter overrides
+    physics_step_s: float = 0.05  # autopilot/guidance period in sim time
+    loop_period_s: float = 0.01  # worker loop period in wall time
+
+    def __post_init__(self) -> None:
+        if self.flavor not in ("ardupilot", "px4"):
+            raise SimError(f"--flavor must be ardupilot or px4, got {self.flavor!r}")
+        if not (math.isfinite(self.speedup) and 0 < self.speedup <= 100):
+            raise SimError(f"--speedup must be in (0, 100], got {self.speedup!r}")
+        if not self.mavlink:
+            raise SimError("at least one --mavlink endpoint is needed")
+
+
+def load_scenario(name_or_path: Scenario | str) -> Scenario:
+    """The scenario through service.scenario_files, or the defaults if that is absent."""
+    if isinstance(name_or_path, Scenario):
+        return name_or_path
+    try:
+        from service.scenario_files import load_scenario as load
+    except ImportError:
+        log.warning("service.scenario_files is not available: using the default Scenario() "
+                    "instead of %r", name_or_path)
+        return Scenario()
+    return load(name_or_path)
+
+
+def parse_home(text: str) -> tuple[float, float, float]:
+    try:
+        lat, lon, alt = (float(p) for p in text.split(","))
+    except ValueError as exc:
+        raise SimError(f"--home expects LAT,LON,ALT, got {text!r}") from exc
+    if not (abs(lat) <= 90 and abs(lon) <= 180 and math.isfinite(alt)):
+        raise SimError(f"--home out of range: {text!r}")
+    return lat, lon, alt
+
+
+class SimHandle:
+    """A running (or runnable) simulator. Thread-safe read accessors; ``stop()`` is
+    idempotent."""
+
+    def __init__(self, options: SimOptions) -> None:
+        from sim_bridge.mavlink_endpoint import MavlinkEndpoint, load_signing_key
+
+        self.options = options
+        self.scenario = load_scenario(options.scenario)
+        sc = self.scenario
+        seed = sc.seed if options.seed is None else options.seed
+        settings = PlantSettings(airframe=sc.vehicle.airframe, solar=sc.vehicle.solar,
+                                 battery=sc.vehicle.battery, power_mode=sc.planner.power_mode,
+                                 seed=seed)
+        if options.airborne:
+            st = sc.start
+            self.plant = FixedWingPlant(settings, (st.x_m, st.y_m, st.z_m),
+                                        (st.vx_m_s, st.vy_m_s, st.vz_m_s),
+                                        battery_j=st.battery_j, on_ground=False)
+        else:
+            heading = sc.target.heading_deg
+            self.plant = FixedWingPlant(settings, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                        on_ground=True, heading_deg=heading)
+        self.autopilot = Autopilot(options.flavor, settings.airframe, settings.battery,
+                                   dict(options.params))
+        if self.autopilot.battery.capacity_j != settings.battery.capacity_j:
+            self.plant.set_battery_capacity_j(self.autopilot.battery.capacity_j)
+        self.autopilot.battery_capacity_request_j = None
+        if options.airborne:
+            self.autopilot.armed = True
+            loiter = "LOITER" if options.flavor == "ardupilot" else "AUTO.LOITER"
+            self.autopilot.custom_mode = self.autopilot.modes[loiter]
+        key = load_signing_key(options.signing_key_file) if options.signing_key_file else None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._wall0 = time.monotonic()
+        self._t_s = 0.0
+        self.endpoint = MavlinkEndpoint(list(options.mavlink), self.autopilot, options.home,
+                                        key)
+        self.target_publisher = None
+        if options.target:
+            try:
+                self._start_target(sc, seed)
+            except Exception as exc:
+                self.endpoint.close()
+                raise SimError(f"cannot start the target publisher: {exc}") from exc
+
+    # -- target ---------------------------------------------------------------------
+    def _start_target(self, sc: Scenario, seed: int) -> None:
+        try:
+            from sim_bridge.target import TargetPublisher
+        except ImportError as exc:
+            log.error("sim_bridge.target is not available (%s): running WITHOUT the Zenoh "
+                      "target publisher", exc)
+            return
+        o = self.options
+        trajectory = TargetTrajectory(sc.target, sc.duration_s)
+        self.target_publisher = TargetPublisher(
+            trajectory, o.home, o.zenoh_config, o.zenoh_listen, o.zenoh_connect,
+            rate_hz=10.0, target_id="target-1", seed=seed, clock=self.sim_clock)
+
+    # -- clock and accessors ----------------------------------------------------------
+    def sim_clock(self) -> float:
+        """Sim time now, s: the monotonic clock scaled by the speedup."""
+        return (time.monotonic() - self._wall0) * self.options.speedup
+
+    @property
+    def sim_time_s(self) -> float:
+        with self._lock:
+            return self._t_s
+
+    @property
+    def state(self) -> PlantState:
+        with self._lock:
+            return self.plant.state
+
+    @property
+    def mode_name(self) -> str:
+        with self._lock:
+            return self.autopilot.mode_name
+
+    @property
+    def armed(self) -> bool:
+        with self._lock:
+            return self.autopilot.armed
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    # -- lifecycle ------------------------------------------------------------------
+    def start(self) -> SimHandle:
+        if self._thread is not None:
+            return self
+        self._wall0 = time.monotonic()
+        if self.target_publisher is not None:
+            self.target_publisher.start()
+        self._thread = threading.Thread(target=self._run, name="shadowwing-sim", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        if self.target_publisher is not None:
+            try:
+                self.target_publisher.stop()
+            except Exception:  # noqa: BLE001 - shut the rest down anyway
+                log.exception("stopping the target publisher failed")
+            self.target_publisher = None
+        self.endpoint.close()
+
+    def __enter__(self) -> SimHandle:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def _run(self) -> None:
+        step = self.options.physics_step_s
+        while not self._stop.is_set():
+            try:
+                self._iterate(step)
+            except Exception:  # noqa: BLE001 - log and keep flying
+                log.exception("sim iteration failed")
+            self._stop.wait(self.options.loop_period_s)
+
+    def _iterate(self, step: float) -> None:
+        with self._lock:
+            self.endpoint.poll(self._t_s)
+            request = self.autopilot.battery_capacity_request_j
+            if request is not None:
+                self.plant.set_battery_capacity_j(request)
+                self.autopilot.battery_capacity_request_j = None
+            target = self.sim_clock()
+            if target - self._t_s > 2.0:  # overloaded: drop the backlog, stay live
+                log.warning("sim fell %.1f s behind; skipping ahead", target - self._t_s)
+                self._t_s = target - step
+            while self._t_s < target - 1e-9:
+                dt = min(step, target - self._t_s)
+                command = self.autopilot.tick(self._t_s, self.plant.state)
+                self.plant.step(command, dt)
+                self._t_s += dt
+            self.endpoint.send_due(self._t_s, self.plant.state)
+
+
+def run_sim(options: SimOptions) -> SimHandle:
+    """Build and start a simulator; use as a context manager or call ``stop()``."""
+    return SimHandle(options).start()
+
+
+def options_from_args(args: argparse.Namespace) -> SimOptions:
+    return SimOptions(flavor=args.flavor, mavlink=tuple(args.mavlink), scenario=args.scenario,
+                      home=parse_home(args.home) if isinstance(args.home, str) else args.home,
+                      speedup=args.speedup, airborne=args.airborne,
+                      signing_key_file=args.signing_key, zenoh_config=args.zenoh_config,
+                      zenoh_listen=getattr(args, "zenoh_listen", None),
+                      zenoh_connect=getattr(args, "zenoh_connect", None), seed=args.seed)
+
+
+def main(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    try:
+        sim = SimHandle(options_from_args(args))
+    except (SimError, OSError, ValueError) as exc:
+        print(f"shadowwing sim: {exc}", file=sys.stderr)
+        return 2
+    done = threading.Event()
+
+    def _on_signal(signum, _frame) -> None:
+        done.set()
+
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        sim.start()
+        print(f"shadowwing sim: ready flavor={args.flavor} mavlink={','.join(args.mavlink)} "
+              f"speedup={args.speedup} airborne={args.airborne}", flush=True)
+        while not done.wait(0.2):
+            if not sim.running:
+                print("shadowwing sim: worker stopped unexpectedly", file=sys.stderr)
+                return 1
+    finally:
+        sim.stop()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    print("shadowwing sim: stopped", flush=True)
+    return 0
