@@ -14,7 +14,12 @@ from collections.abc import Callable
 import numpy as np
 
 from planner.mpc import MpcPlanner
-from planner.power import level_flight_power_w, propulsion_power_w, rotary_power_w, solar_power_w
+from planner.power import (
+    level_flight_power_w,
+    propulsion_power_w,
+    rotary_power_w,
+    solar_power_w,
+)
 from planner.predictor import TargetForecaster
 from planner.sca import clip_accel, rollout
 from planner.scenarios import Scenario
@@ -28,27 +33,27 @@ AIRFRAMES = ("fixed-wing", "rotary-wing")
 def reserve_outlook(scenario: Scenario, slots: int) -> str | None:
     """A warning when honest physics cannot keep the battery reserve (model-notes 6).
 
-    Following a target at speed U needs at least the level-flight power at the best
-    speed the monitor can hold on average (>= U: it must keep up); the budget is the
-    consumable energy plus the harvest at the start altitude. Returns None if the
-    reserve looks keepable.
+    An estimate, not a bound: tailing a target at speed U costs about the
+    straight-and-level power at U (c1 U^3 + c2 / U); the budget is the consumable
+    energy spread over the mission plus the harvest at the start altitude. The
+    optimiser's own detection (reserve slack in a plan) is reported separately.
     """
     af, st = scenario.vehicle.airframe, scenario.planner
     duration = slots * st.slot_s
-    speeds = np.linspace(max(af.v_min_m_s, scenario.target.speed_m_s), af.v_max_m_s, 500)
-    need_w = float(np.min(level_flight_power_w(speeds, af)))
+    speed = max(af.v_min_m_s, scenario.target.speed_m_s)
+    need_w = float(level_flight_power_w(speed, af))
     harvest_w = float(solar_power_w(scenario.start.z_m, scenario.vehicle.solar))
     battery = scenario.vehicle.battery
     start_j = battery.capacity_j if scenario.start.battery_j is None else scenario.start.battery_j
     budget_w = (start_j - battery.reserve_j) / duration + harvest_w
     if need_w <= budget_w:
         return None
-    return (f"battery reserve cannot be kept: following a {scenario.target.speed_m_s:g} m/s "
-            f"target for {duration:g} s needs at least {need_w:.0f} W mean propulsion "
-            f"power (level flight at the best speed), but the budget above the reserve "
-            f"({battery.reserve_j:.0f} J) is {budget_w:.0f} W including {harvest_w:.0f} W of "
-            f"harvest. The planner will minimise the shortfall (elastic reserve constraint) "
-            f"and report it as reserve_violation_J; a daemon must RTL or land.")
+    return (f"battery reserve likely cannot be kept: tailing a {speed:g} m/s target for "
+            f"{duration:g} s costs about {need_w:.0f} W (level flight at {speed:g} m/s), but "
+            f"the budget above the reserve ({battery.reserve_j:.0f} J) is {budget_w:.0f} W "
+            f"including {harvest_w:.0f} W of harvest. The planner minimises the shortfall "
+            f"(elastic reserve constraint, reported as reserve_violation_J); a daemon must "
+            f"RTL or land.")
 
 
 def run_mission(scenario: Scenario, scheme: str = "proposed",
@@ -114,6 +119,12 @@ def run_mission(scenario: Scenario, scheme: str = "proposed",
             if progress:
                 progress(k + 1, K)
 
+    needing = [k for k, r in enumerate(results) if r.slack_energy_j > 1e-3]
+    if needing:
+        k = needing[0]
+        notes.append(f"reserve constraint infeasible in {len(needing)} of {len(results)} plans "
+                     f"(first at t = {k * dt:.1f} s, needing {results[k].slack_energy_j:.0f} J "
+                     f"of reserve): the planner flew the least-shortfall plan")
     executed = rollout(q, v, accel, dt)
     power_w = _exact_power(executed.velocity_m_s[:-1], accel, scenario, airframe)
     harvest_w = solar_power_w(executed.position_m[:-1, 2], scenario.vehicle.solar)

@@ -37,7 +37,9 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
+from planner.power import projection_lambda, rotary_power_w
 from planner.settings import PlannerSettings, RotaryWingSettings, VehicleModel
+from planner.taylor import cube_tangent, distance_tangent, norm_tangent
 
 K_XI = 100.0  # xi (~ V^3, up to 27 000) is carried in units of 100 m^3/s^3
 K_E = 1000.0  # battery energy is carried in kJ
@@ -222,7 +224,6 @@ class SubProblem:
 
     # ---- numbers --------------------------------------------------------------------
     def set_linearisation(self, lin: Linearisation) -> None:
-        from planner.power import projection_lambda
 
         st, af = self.settings, self.vehicle.airframe
         L, dt, m, g = self.L, self._dt, self._m, self._g
@@ -235,11 +236,9 @@ class SubProblem:
         self.v0.value = lin.v0
         self.e0.value = lin.battery_above_reserve_j / K_E
         self.B.value = b
-        diff = qr[1:] - b
-        dist = np.maximum(np.linalg.norm(diff, axis=1), 1e-6)
-        n = diff / dist[:, None]
+        n, minus_nb = distance_tangent(qr[1:], b)  # (15c), corrected gradient
         self.Nrm.value = n
-        self.nb.value = np.sum(n * b, axis=1)
+        self.nb.value = -minus_nb
         margin = np.minimum(lin.margin_m, 0.45 * (st.d_max_m - st.d_min_m))
         self.dmax.value = st.d_max_m - margin
         self.dmin.value = st.d_min_m + margin
@@ -263,12 +262,11 @@ class SubProblem:
         self.lin_a.value = -m * dt * ar
         pconst = 0.5 * m * dt * np.sum(ar * ar, axis=1)
         if self.airframe == "fixed-wing":
-            speed = np.maximum(np.linalg.norm(vr, axis=1), 1e-6)
-            self.U.value = vr[1:] / speed[1:, None]
+            self.U.value = norm_tangent(vr[1:])[0]  # (15a)
             v0 = lin.v0
             s0 = max(float(np.linalg.norm(v0)), 1e-6)
             self.s0.value = s0
-            vs, sps = vr[1:L], speed[1:L]
+            vs = vr[1:L]
             self.lin_v.value = -(m / dt) * vs
             pconst[1:] += (m / (2 * dt)) * np.sum(vs * vs, axis=1)
             pconst[0] += af.c1_kg_m * s0**3 + m * g * v0[2] - (m / (2 * dt)) * float(v0 @ v0)
@@ -277,8 +275,9 @@ class SubProblem:
                 self.c0.value = np.array([0.0, 0.0, g]) - lam[0] * v0
                 self.Lam.value = np.repeat(lam[1:, None], 3, axis=1)
             else:
-                self.G2.value = 3 * sps[:, None] * vs / K_XI
-                self.g2c.value = -2 * sps**3 / K_XI
+                grad, const = cube_tangent(vs)  # (15b)
+                self.G2.value = grad / K_XI
+                self.g2c.value = const / K_XI
                 pconst[0] += af.c2_kg_m3_s4 * float(np.sum(v0[:2] ** 2)) / s0**3
         else:
             rw = self.rotary
@@ -292,7 +291,6 @@ class SubProblem:
             # rotary m a.v does not appear in (20)-(21); undo the fixed-wing a-term
             self.lin_a.value = np.zeros((L, 3))
             pconst = np.zeros(L)
-            from planner.power import rotary_power_w
             v0 = lin.v0
             pconst[0] = float(rotary_power_w(np.linalg.norm(v0[:2]), v0[2], rw, "signed"))
 

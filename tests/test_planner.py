@@ -1,0 +1,169 @@
+"""The SCA-MPC planner: DPP structure, sound bounds, SCA descent, exact constraints on
+planned and executed slots, fallback, and a closed-loop regression."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planner.mission import run_mission
+from planner.mpc import MpcPlanner
+from planner.power import propulsion_power_w, surrogate_thrust_power_w
+from planner.problem import SolveOutput, SubProblem
+from planner.scenarios import Scenario
+from planner.settings import PlannerSettings, VehicleModel
+from planner.summary import summarize
+from planner.targets import TargetTrajectory
+from planner.taylor import cube_tangent, distance_tangent, evaluate, norm_tangent
+from planner.types import MonitorState, PlanStatus, TargetForecast
+
+DATA = Path(__file__).parent / "data"
+vec = st.lists(st.floats(-40.0, 40.0), min_size=3, max_size=3).map(np.array)
+
+
+def paper_case(L: int, scenario: Scenario | None = None):
+    sc = scenario or Scenario()
+    trajectory = TargetTrajectory(sc.target, 60.0)
+    t = sc.planner.slot_s * np.arange(1, L + 1)
+    forecast = TargetForecast(t, trajectory.position_m(t), np.zeros(L))
+    s = sc.start
+    state = MonitorState(0.0, np.array([s.x_m, s.y_m, s.z_m]),
+                         np.array([s.vx_m_s, s.vy_m_s, s.vz_m_s]), sc.vehicle.battery.capacity_j)
+    return sc, state, forecast
+
+
+@pytest.mark.parametrize("bound", ["projection", "paper"])
+def test_fixed_wing_problem_is_dpp(bound):
+    sub = SubProblem(PlannerSettings(horizon=10, load_factor_bound=bound), VehicleModel())
+    assert sub.problem.is_dcp(dpp=True)
+
+
+def test_rotary_wing_problem_is_dpp():
+    sub = SubProblem(PlannerSettings(horizon=10), VehicleModel(), airframe="rotary-wing")
+    assert sub.problem.is_dcp(dpp=True)
+
+
+@settings(max_examples=300, deadline=None)
+@given(vec, vec, vec)
+def test_taylor_bounds_are_lower_bounds(x, ref, b):
+    assert evaluate(norm_tangent(ref), x) <= np.linalg.norm(x) + 1e-9  # (15a)
+    assert evaluate(cube_tangent(ref), x) <= np.linalg.norm(x) ** 3 * (1 + 1e-12) + 1e-6  # (15b)
+    if np.linalg.norm(ref - b) > 1e-6:
+        assert evaluate(distance_tangent(ref, b), x) <= np.linalg.norm(x - b) + 1e-9  # (15c)
+        assert evaluate(distance_tangent(ref, b), ref) == pytest.approx(np.linalg.norm(ref - b))
+
+
+def test_printed_15c_gradient_is_not_a_bound():
+    """model-notes item 1: q_ref/|q_ref - b| instead of (q_ref - b)/|q_ref - b|."""
+    q_ref, b = np.array([100.0, 0.0, 102.0]), np.array([97.0, 0.0, 100.0])
+    d_ref = np.linalg.norm(q_ref - b)
+    q = 1.01 * q_ref  # a point 1.4 m further along q_ref; true distance ~5 m
+    printed = d_ref + (q_ref / d_ref) @ (q - q_ref)
+    true = np.linalg.norm(q - b)
+    assert printed > true + 10.0  # the printed "lower bound" overshoots by tens of metres
+    assert evaluate(distance_tangent(q_ref, b), q) <= true + 1e-12
+
+
+def test_sca_objective_is_non_increasing_and_plans_respect_exact_constraints():
+    sc, state, forecast = paper_case(30)
+    mpc = MpcPlanner(sc.planner, sc.vehicle, horizon=30)
+    result = mpc.step(state, forecast, max_iter=25, tol=1e-9)
+    assert result.ok and result.iterations >= 5
+    history = np.array(result.objective_history)
+    assert np.all(np.diff(history) <= 1e-4 * np.abs(history[1:]) + 1e-3)
+    assert history[-1] < history[0] - 1.0  # and it really descends
+    check_plan_exact(result.plan, forecast, sc)
+    assert result.slack_dist_m < 1e-5
+
+
+def check_plan_exact(plan, forecast, sc, tol=1e-5):
+    af, pl = sc.vehicle.airframe, sc.planner
+    v = plan.velocity_m_s[1:]
+    speed = np.linalg.norm(v, axis=1)
+    assert np.all(speed <= af.v_max_m_s + tol) and np.all(speed >= af.v_min_m_s - tol)
+    assert np.all(np.linalg.norm(plan.accel_m_s2, axis=1) <= af.a_max_m_s2 + tol)
+    assert np.all(v[:, 2] <= af.sin_climb_max * speed + tol)
+    assert np.all(-v[:, 2] <= af.sin_dive_max * speed + tol)
+    dist = np.linalg.norm(plan.position_m[1:] - forecast.position_m, axis=1)
+    assert np.all(dist >= pl.d_min_m - tol) and np.all(dist <= pl.d_max_m + tol)
+    assert np.all(plan.position_m[1:, 2] >= pl.z_min_m - tol)
+
+
+def test_planned_surrogate_energy_bounds_the_exact_energy():
+    sc, state, forecast = paper_case(25)
+    mpc = MpcPlanner(sc.planner, sc.vehicle, horizon=25)
+    result = mpc.step(state, forecast, max_iter=10)
+    plan = result.plan
+    exact = propulsion_power_w(plan.velocity_m_s[:-1], plan.accel_m_s2, sc.vehicle.airframe)
+    exact_j = float(np.sum(exact) * sc.planner.slot_s)
+    assert result.energy_j >= exact_j - 1e-3
+    # the bound is not vacuous: within a few percent of the exact energy
+    assert result.energy_j <= 1.05 * exact_j
+    tight = np.maximum(surrogate_thrust_power_w(plan.velocity_m_s[:-1], plan.accel_m_s2,
+                                                sc.vehicle.airframe), 0.0)
+    assert np.all(tight >= exact - 1e-9)
+
+
+def test_fallback_is_the_shifted_plan_and_never_nan(monkeypatch):
+    sc, state, forecast = paper_case(15)
+    mpc = MpcPlanner(sc.planner, sc.vehicle, horizon=15)
+    first = mpc.step(state, forecast, max_iter=3)
+    assert first.ok
+
+    def broken(self, lin):
+        return SolveOutput(False, "numerical_error", None, math.nan, math.nan, 0.0, 0.0, 0.0, 0.0)
+
+    monkeypatch.setattr(SubProblem, "solve", broken)
+    nxt = MonitorState(0.2, first.plan.position_m[1], first.plan.velocity_m_s[1], state.battery_j)
+    fb = mpc.step(nxt, forecast)
+    assert fb.status is PlanStatus.FALLBACK and not fb.ok
+    assert np.all(np.isfinite(fb.plan.position_m)) and np.all(np.isfinite(fb.plan.accel_m_s2))
+    np.testing.assert_allclose(fb.plan.accel_m_s2[:-1], first.plan.accel_m_s2[1:], atol=1e-12)
+    np.testing.assert_allclose(fb.plan.position_m[1:-1], first.plan.position_m[2:], atol=1e-9)
+
+
+def short_mission_scenario() -> Scenario:
+    sc = Scenario()
+    return replace(sc, duration_s=3.0, planner=replace(sc.planner, horizon=20))
+
+
+def test_closed_loop_short_mission_has_no_exact_violations():
+    sc = short_mission_scenario()
+    log = run_mission(sc, max_iter=6)
+    summary = summarize(log, sc, "fixed-wing")
+    assert summary["slots"] == 15
+    for key, excess in summary["violations"].items():
+        assert excess <= 1e-5, key
+    assert summary["fallback_slots"] == 0
+    # battery bookkeeping: start - energy + harvest
+    assert summary["battery_final_J"] == pytest.approx(
+        4000.0 - summary["energy_used_J"] + summary["harvested_J"])
+
+
+def regression_run():
+    sc = short_mission_scenario()
+    return run_mission(sc, max_iter=6, tol=1e-4)
+
+
+def test_closed_loop_regression_against_stored_run():
+    stored = json.loads((DATA / "regression_short.json").read_text())
+    log = regression_run()
+    np.testing.assert_allclose(log.position_m, np.array(stored["position_m"]), atol=0.05)
+    np.testing.assert_allclose(log.velocity_m_s, np.array(stored["velocity_m_s"]), atol=0.05)
+    assert float(np.sum(log.power_w) * log.slot_s) == pytest.approx(stored["energy_J"], rel=5e-3)
+
+
+if __name__ == "__main__":  # regenerate the stored run: python tests/test_planner.py
+    log = regression_run()
+    DATA.mkdir(exist_ok=True)
+    (DATA / "regression_short.json").write_text(json.dumps({
+        "position_m": log.position_m.round(6).tolist(),
+        "velocity_m_s": log.velocity_m_s.round(6).tolist(),
+        "energy_J": float(np.sum(log.power_w) * log.slot_s)}, indent=1))
