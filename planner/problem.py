@@ -149,6 +149,10 @@ class SubProblem:
             self.lin_vL = cp.Parameter(3, name="lin_vL")
             self.objective_expr = self.objective_expr + self.lin_vL @ V[-1]
         self.problem = cp.Problem(cp.Minimize(self.objective_expr), cons)
+        # Solve path: "direct" (planner/fastsolve.py, the default) or "cvxpy".
+        self.backend = "direct"
+        self.clarabel_options = None  # fastsolve.ClarabelOptions; None = its defaults
+        self._direct = None
 
     # ---- power surrogates ---------------------------------------------------------
     def _fixed_wing_power(self, cons: list, v_prev) -> cp.Expression:
@@ -296,7 +300,22 @@ class SubProblem:
 
         self.pconst.value = pconst
 
-    def solve(self, lin: Linearisation) -> SolveOutput:
+    def solve(self, lin: Linearisation, time_limit_s: float | None = None) -> SolveOutput:
+        """Solve (19) at ``lin``: by the direct Clarabel path (``backend = "direct"``,
+        planner/fastsolve.py) or through cvxpy (``backend = "cvxpy"``); both solve the
+        same compiled conic program. ``time_limit_s`` caps the direct solve (a solve
+        cut short is reported as failed, never returned half-done)."""
+        if self.backend == "direct":
+            if self._direct is None:
+                from planner.fastsolve import DirectSolver
+
+                self._direct = DirectSolver(self, self.clarabel_options)
+            return self._direct.solve(lin, time_limit_s)
+        return self.solve_cvxpy(lin)
+
+    def solve_cvxpy(self, lin: Linearisation) -> SolveOutput:
+        """The reference path: cvxpy's per-solve chain and Clarabel with default
+        refinement, at ``settings.solver_tol``."""
         self.set_linearisation(lin)
         tol = self.settings.solver_tol
         t0 = time.perf_counter()

@@ -1,0 +1,182 @@
+"""A direct Clarabel path for subproblem (19): cvxpy describes and compiles the
+problem once; each solve only maps the parameter values to the conic data by one
+sparse matrix product and hands the numbers to a Clarabel solver kept alive between
+solves (``DefaultSolver.update``), skipping cvxpy's per-solve reduction chain.
+
+The conic program is cvxpy's own (``Problem.get_problem_data(cp.CLARABEL)``), so
+the fast path solves exactly the same program as ``SubProblem.solve_cvxpy``: only
+the bookkeeping around the solver differs. The mapping is
+
+    [A_vals; b_vals] = R @ theta,   [c; d] = Q @ theta,
+
+with theta the flattened parameter vector (plus a trailing 1), R and Q cvxpy's
+reduced parameter tensors; the sparsity pattern of A is fixed, so Clarabel can be
+updated in place instead of rebuilt.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import clarabel
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
+
+if TYPE_CHECKING:
+    from planner.problem import Linearisation, SolveOutput, SubProblem
+
+_OK = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}
+
+
+@dataclass(frozen=True)
+class ClarabelOptions:
+    """Clarabel settings of the fast path (see docs/bench.md for the measurements).
+
+    ``tol`` sets tol_gap_abs, tol_gap_rel and tol_feas. Iterative refinement is
+    loosened, never disabled (without it Clarabel stalls at InsufficientProgress).
+    ``reuse``: update one solver in place rather than building one per solve.
+    """
+
+    tol: float = 1e-6
+    refinement_reltol: float = 1e-10
+    refinement_abstol: float = 1e-10
+    max_iter: int = 100
+    reuse: bool = True
+
+    def __post_init__(self) -> None:
+        if not (self.tol > 0 and self.refinement_reltol > 0 and self.refinement_abstol > 0):
+            raise ValueError("ClarabelOptions tolerances must be > 0")
+        if self.max_iter < 1:
+            raise ValueError("ClarabelOptions.max_iter must be >= 1")
+
+    def settings(self, time_limit_s: float | None = None) -> clarabel.DefaultSettings:
+        s = clarabel.DefaultSettings()
+        s.verbose = False
+        s.tol_gap_abs = s.tol_gap_rel = s.tol_feas = self.tol
+        s.iterative_refinement_reltol = self.refinement_reltol
+        s.iterative_refinement_abstol = self.refinement_abstol
+        s.max_iter = self.max_iter
+        s.presolve_enable = False  # keeps data updates allowed (b has no infinite rows)
+        s.time_limit = float("inf") if time_limit_s is None else max(time_limit_s, 1e-4)
+        return s
+
+
+class DirectSolver:
+    """Solves a ``SubProblem``'s compiled program with Clarabel directly.
+
+    Built lazily on the first ``solve`` (cvxpy needs parameter values to compile).
+    ``modelling_time_s`` and ``solver_time_s`` of the last solve split the wall time
+    between the parameter mapping / bookkeeping and Clarabel itself.
+    """
+
+    def __init__(self, sub: SubProblem, options: ClarabelOptions | None = None) -> None:
+        self.sub = sub
+        self.options = options or ClarabelOptions(tol=sub.settings.solver_tol)
+        self._built = False
+        self._solver: clarabel.DefaultSolver | None = None
+        self.last_iterations = 0
+        self.modelling_time_s = 0.0
+        self.solver_time_s = 0.0
+
+    # ---- one-off compilation --------------------------------------------------------
+    def _build(self) -> None:
+        sub = self.sub
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "Defaulting to the SCIPY backend"
+            data, _chain, inverse = sub.problem.get_problem_data(cp.CLARABEL)
+        prog = data["param_prob"]
+        prog.reduced_A.cache(keep_zeros=True)
+        self._prog = prog
+        self._n = n = prog.x.size
+        self._cones = dims_to_solver_cones(data["dims"])
+        self._params = [(prog.id_to_param[pid], col, prog.param_id_to_size[pid])
+                        for pid, col in prog.param_id_to_col.items()
+                        if pid in prog.id_to_param]
+        self._theta = np.zeros(prog.total_param_size + 1)
+        self._theta[-1] = 1.0  # the constant column
+        self._r = sp.csr_matrix(prog.reduced_A.reduced_mat)
+        self._q = sp.csr_matrix(prog.q)
+        indices, indptr, shape = prog.reduced_A.problem_data_index
+        self._a_end = int(indptr[n])  # values [0, a_end) are A's, the rest b's
+        self._a_indices = np.asarray(indices[:self._a_end])
+        self._a_indptr = np.asarray(indptr[:n + 1])
+        self._b_rows = np.asarray(indices[self._a_end:])
+        self._m = int(shape[0])
+        self._P = sp.csc_matrix((n, n))
+        # columns of the variables we read back; nonneg variables were replaced by
+        # free copies (CvxAttr2Constr), whose columns we follow
+        renamed = {}
+        for item in inverse:
+            if isinstance(item, tuple) and item and isinstance(item[0], dict):
+                renamed = {k: v.id for k, v in item[0].items()}
+                break
+
+        def cols(var: cp.Variable) -> slice:
+            start = prog.var_id_to_col[renamed.get(var.id, var.id)]
+            return slice(start, start + var.size)
+
+        self._cols_a, self._cols_p = cols(sub.A), cols(sub.p)
+        self._cols_sd, self._cols_se = cols(sub.s_d), cols(sub.s_e)
+        self._built = True
+
+    # ---- per solve ------------------------------------------------------------------
+    def _data(self) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+        theta = self._theta
+        for param, col, size in self._params:
+            theta[col:col + size] = np.asarray(param.value, dtype=float).ravel(order="F")
+        vals = self._r @ theta
+        cd = self._q @ theta
+        b = np.zeros(self._m)
+        np.add.at(b, self._b_rows, vals[self._a_end:])
+        return cd[:-1], float(cd[-1]), -vals[:self._a_end], b
+
+    def solve(self, lin: Linearisation, time_limit_s: float | None = None) -> SolveOutput:
+        from planner.problem import K_E, SolveOutput
+
+        t0 = time.perf_counter()
+        self.sub.set_linearisation(lin)
+        if not self._built:
+            self._build()
+        c, d, a_vals, b = self._data()
+        settings = self.options.settings(time_limit_s)
+        solver = self._solver if self.options.reuse else None
+        t1 = time.perf_counter()
+        try:
+            if solver is not None and solver.is_data_update_allowed():
+                solver.update(q=c, A=a_vals, b=b, settings=settings)
+            else:
+                a = sp.csc_matrix((a_vals, self._a_indices, self._a_indptr),
+                                  shape=(self._m, self._n))
+                solver = clarabel.DefaultSolver(self._P, c, a, b, self._cones, settings)
+                self._solver = solver
+            sol = solver.solve()
+            status = str(sol.status).split(".")[-1]
+        except Exception as exc:  # noqa: BLE001 - a numerical failure is a status
+            self._solver = None
+            sol, status = None, f"solver_error: {exc}"
+        t2 = time.perf_counter()
+        self.solver_time_s = t2 - t1
+        ok = sol is not None and status in _OK
+        x = np.asarray(sol.x) if ok else None
+        if ok and not np.all(np.isfinite(x[self._cols_a])):
+            ok = False
+        self.last_iterations = int(sol.iterations) if sol is not None else 0
+        if not ok:
+            self.modelling_time_s = time.perf_counter() - t0 - self.solver_time_s
+            return SolveOutput(False, _OK.get(status, status), None, np.nan, np.nan, 0.0, 0.0,
+                               time.perf_counter() - t0, self.solver_time_s)
+        L = self.sub.L
+        accel = x[self._cols_a].reshape((L, 3), order="F")
+        objective = float(c @ x + d)
+        energy = float(self.sub._dt * np.sum(x[self._cols_p]))
+        slack_d = float(np.max(np.maximum(x[self._cols_sd], 0.0)))
+        slack_e = float(max(x[self._cols_se][0], 0.0)) * K_E
+        wall = time.perf_counter() - t0
+        self.modelling_time_s = wall - self.solver_time_s
+        return SolveOutput(True, _OK[status], accel, objective, energy, slack_d, slack_e,
+                           wall, self.solver_time_s)

@@ -1,0 +1,104 @@
+"""The direct Clarabel path (planner/fastsolve.py) against the cvxpy path, and the
+anytime (deadline-aware) SCA. No timed assertions on speed: that is the bench's job."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner import problem as problem_module
+from planner.fastsolve import ClarabelOptions
+from planner.mission import run_mission
+from planner.problem import SubProblem
+from service.scenario_files import load_scenario
+
+L = 20
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("paper-linear")
+
+
+@pytest.fixture(scope="module")
+def instances(scenario):
+    """Real SCA linearisations: the first iterations of a short closed-loop mission."""
+    captured = []
+    original = SubProblem.solve
+
+    def capture(self, lin, time_limit_s=None):
+        captured.append(lin)
+        return original(self, lin, time_limit_s)
+
+    problem_module.SubProblem.solve = capture
+    try:
+        run_mission(scenario, horizon=L, slots=3, max_iter=2)
+    finally:
+        problem_module.SubProblem.solve = original
+    return captured[:: max(1, len(captured) // 4)]
+
+
+def _pair(scenario, options: ClarabelOptions | None):
+    fast = SubProblem(scenario.planner, scenario.vehicle, horizon=L)
+    fast.clarabel_options = options
+    slow = SubProblem(scenario.planner, scenario.vehicle, horizon=L)
+    slow.backend = "cvxpy"
+    return fast, slow
+
+
+def test_same_settings_same_solution(scenario, instances):
+    """Same program, same Clarabel settings: the paths agree within the solver
+    tolerance (not to rounding: the cvxpy path drops explicit zeros from A, the
+    direct path keeps them for in-place updates, so the KKT ordering differs)."""
+    tol = scenario.planner.solver_tol
+    fast, slow = _pair(scenario, ClarabelOptions(tol=tol, refinement_reltol=1e-13,
+                                                 refinement_abstol=1e-12))
+    assert len(instances) >= 3
+    for lin in instances:
+        a, b = slow.solve(lin), fast.solve(lin)
+        assert a.status == b.status == "optimal"
+        assert b.objective_j == pytest.approx(a.objective_j, rel=20 * tol)
+        assert b.energy_j == pytest.approx(a.energy_j, rel=20 * tol)
+        np.testing.assert_allclose(b.accel_m_s2, a.accel_m_s2, atol=1e-2)
+        assert b.slack_dist_m == pytest.approx(a.slack_dist_m, abs=1e-3)
+        assert b.slack_energy_j == pytest.approx(a.slack_energy_j, rel=1e-4, abs=1e-3)
+
+
+def test_default_fast_settings_within_solver_tolerance(scenario, instances):
+    """Looser refinement (the default of the fast path) changes the answer only at
+    the level of the solver tolerance."""
+    fast, slow = _pair(scenario, None)
+    for lin in instances:
+        a, b = slow.solve(lin), fast.solve(lin)
+        assert a.status == b.status
+        assert b.objective_j == pytest.approx(a.objective_j, rel=1e-4)
+        assert b.energy_j == pytest.approx(a.energy_j, rel=1e-4)
+        assert fast._direct.last_iterations >= 1
+        assert fast._direct.solver_time_s > 0 and fast._direct.modelling_time_s > 0
+
+
+def test_in_place_update_matches_fresh_solver(scenario, instances):
+    reuse, _ = _pair(scenario, ClarabelOptions(reuse=True))
+    fresh, _ = _pair(scenario, ClarabelOptions(reuse=False))
+    for lin in instances:
+        a, b = reuse.solve(lin), fresh.solve(lin)
+        assert a.status == b.status == "optimal"
+        assert a.objective_j == pytest.approx(b.objective_j, rel=1e-5)
+
+
+def test_cut_short_solve_is_a_failed_status_not_an_exception(scenario, instances):
+    fast, _ = _pair(scenario, ClarabelOptions(max_iter=2))
+    out = fast.solve(instances[0])
+    assert not out.ok
+    assert out.accel_m_s2 is None
+    assert "optimal" not in out.status
+    # the same solver object recovers on the next, uncapped solve
+    fast._direct.options = ClarabelOptions()
+    assert fast.solve(instances[0]).ok
+
+
+def test_options_are_validated():
+    with pytest.raises(ValueError, match="max_iter"):
+        ClarabelOptions(max_iter=0)
+    with pytest.raises(ValueError, match="tolerances"):
+        ClarabelOptions(tol=0.0)
