@@ -184,7 +184,12 @@ class SimHandle:
             return self
         self._wall0 = time.monotonic()
         if self.target_publisher is not None:
-            self.target_publisher.start()
+            try:
+                self.target_publisher.start()
+            except Exception as exc:
+                self.target_publisher = None
+                self.stop()
+                raise SimError(f"cannot start the target publisher: {exc}") from exc
         self._thread = threading.Thread(target=self._run, name="shadowwing-sim", daemon=True)
         self._thread.start()
         return self
@@ -263,7 +268,11 @@ def main(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        sim.start()
+        try:
+            sim.start()
+        except SimError as exc:
+            print(f"shadowwing sim: {exc}", file=sys.stderr)
+            return 2
         print(f"shadowwing sim: ready flavor={args.flavor} mavlink={','.join(args.mavlink)} "
               f"speedup={args.speedup} airborne={args.airborne}", flush=True)
         while not done.wait(0.2):
