@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from planner.problem import Linearisation, SolveOutput, SubProblem
 
 _OK = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate"}
+_FAILED = {"MaxTime": "time_limit", "MaxIterations": "max_iterations"}
 
 
 @dataclass(frozen=True)
@@ -168,7 +169,7 @@ class DirectSolver:
         self.last_iterations = int(sol.iterations) if sol is not None else 0
         if not ok:
             self.modelling_time_s = time.perf_counter() - t0 - self.solver_time_s
-            return SolveOutput(False, _OK.get(status, status), None, np.nan, np.nan, 0.0, 0.0,
+            return SolveOutput(False, _FAILED.get(status, status), None, np.nan, np.nan, 0.0, 0.0,
                                time.perf_counter() - t0, self.solver_time_s)
         L = self.sub.L
         accel = x[self._cols_a].reshape((L, 3), order="F")

@@ -53,8 +53,13 @@ class ScaSolver:
     def solve(self, state: MonitorState, forecast: TargetForecast, init_accel: np.ndarray,
               max_iter: int | None = None, tol: float | None = None,
               deadline_s: float | None = None) -> PlanResult:
-        """SCA from the initial guess ``init_accel`` (L, 3); ``deadline_s`` is a
-        ``time.perf_counter()`` instant after which no new iteration starts."""
+        """SCA from the initial guess ``init_accel`` (L, 3).
+
+        ``deadline_s`` is a ``time.perf_counter()`` instant (anytime mode): no
+        iteration starts once the time left is below the last iteration's duration,
+        and each subproblem's solve is capped at the time left (a solve cut short is
+        discarded). The best iterate so far is then returned with status DEADLINE;
+        if the first iterate could not be finished, the status is FALLBACK."""
         st, sub = self.settings, self.sub
         t_start = time.perf_counter()
         max_iter = st.sca_max_iter if max_iter is None else max_iter
@@ -70,20 +75,30 @@ class ScaSolver:
         status = PlanStatus.MAX_ITER
         solver_time = 0.0
         message = ""
+        last_iter_s = 0.0
         for _ in range(max_iter):
-            if deadline_s is not None and best is not None and time.perf_counter() >= deadline_s:
-                status = PlanStatus.DEADLINE
-                break
+            t_iter = time.perf_counter()
+            time_left = None
+            if deadline_s is not None:
+                time_left = deadline_s - t_iter
+                if best is not None and time_left < max(last_iter_s, 0.0) + 1e-4:
+                    status = PlanStatus.DEADLINE
+                    break
             lin = Linearisation(
                 q0=q0, v0=v0, battery_above_reserve_j=state.battery_j - self.reserve_j,
                 target_m=forecast.position_m, margin_m=margin,
                 ref_position_m=ref.position_m, ref_velocity_m_s=ref.velocity_m_s,
                 ref_accel_m_s2=ref.accel_m_s2, solar_slope_w_m=slope,
                 solar_intercept_w=intercept)
-            out = sub.solve(lin)
+            out = sub.solve(lin) if time_left is None else sub.solve(lin, time_limit_s=time_left)
             solver_time += out.solver_time_s
+            last_iter_s = time.perf_counter() - t_iter
             if not out.ok:
-                message = f"subproblem failed: {out.status}"
+                if out.status == "time_limit":
+                    status = PlanStatus.DEADLINE
+                    message = "time budget spent" + ("" if best else " before a first iterate")
+                else:
+                    message = f"subproblem failed: {out.status}"
                 break
             ref = rollout(q0, v0, clip_accel(out.accel_m_s2, self.a_max), st.slot_s)
             best = out

@@ -3,13 +3,18 @@ anytime (deadline-aware) SCA. No timed assertions on speed: that is the bench's 
 
 from __future__ import annotations
 
+import dataclasses
+import time
+
 import numpy as np
 import pytest
 
 from planner import problem as problem_module
 from planner.fastsolve import ClarabelOptions
 from planner.mission import run_mission
+from planner.mpc import MpcPlanner
 from planner.problem import SubProblem
+from planner.types import MonitorState, PlanStatus
 from service.scenario_files import load_scenario
 
 L = 20
@@ -102,3 +107,48 @@ def test_options_are_validated():
         ClarabelOptions(max_iter=0)
     with pytest.raises(ValueError, match="tolerances"):
         ClarabelOptions(tol=0.0)
+
+
+def _first_state_and_forecast(scenario):
+    from planner.predictor import TargetForecaster
+    from planner.targets import TargetTrajectory
+
+    st = scenario.start
+    state = MonitorState(0.0, np.array([st.x_m, st.y_m, st.z_m]),
+                         np.array([st.vx_m_s, st.vy_m_s, st.vz_m_s]),
+                         scenario.vehicle.battery.capacity_j)
+    trajectory = TargetTrajectory(scenario.target, scenario.duration_s + 60.0)
+    forecast = TargetForecaster(scenario.forecast, trajectory, 0).forecast(0.0, 0.2, L)
+    return state, forecast
+
+
+def test_anytime_stops_within_one_iteration_of_the_budget(scenario):
+    state, forecast = _first_state_and_forecast(scenario)
+    free = MpcPlanner(scenario.planner, scenario.vehicle, horizon=L)
+    free.step(state, forecast, max_iter=1)  # compile outside the measurement
+    unbounded = free.sca.solve(state, forecast, free.warm_start(), max_iter=6, tol=1e-12)
+    one_iteration_s = unbounded.solve_time_s / unbounded.iterations
+    budget_s = 2.5 * one_iteration_s
+    settings = dataclasses.replace(scenario.planner, time_budget_s=budget_s)
+    planner = MpcPlanner(settings, scenario.vehicle, horizon=L)
+    planner.step(state, forecast, max_iter=1)  # compile outside the measurement
+    planner.reset()
+    result = planner.step(state, forecast, max_iter=500, tol=1e-12)
+    assert result.status is PlanStatus.DEADLINE
+    assert 1 <= result.iterations < 500
+    assert result.solve_time_s <= budget_s + one_iteration_s
+    assert np.isfinite(result.objective_j)
+    assert result.objective_j <= result.objective_history[0] + 1e-6 * abs(result.objective_j)
+
+
+def test_budget_spent_before_a_first_iterate_is_a_fallback(scenario):
+    state, forecast = _first_state_and_forecast(scenario)
+    planner = MpcPlanner(scenario.planner, scenario.vehicle, horizon=L)
+    planner.step(state, forecast, max_iter=1)  # compiled and warmed
+    deadline = time.perf_counter() + 1e-5
+    result = planner.sca.solve(state, forecast, planner.warm_start(), max_iter=50,
+                               deadline_s=deadline)
+    assert result.status is PlanStatus.FALLBACK
+    assert "budget" in result.message
+    assert np.all(np.isfinite(result.plan.position_m))
+    assert result.iterations == 0
