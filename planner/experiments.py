@@ -63,7 +63,7 @@ class Claim:
     figure: str
     claim: str  # the paper's claim, in our words
     measured: str
-    verdict: str  # "agree" | "disagree" | "partly"
+    verdict: str  # "agree" | "disagree" | "partly" | "not tested" (run too short)
     why: str
 
 
@@ -507,8 +507,8 @@ def _battery(runs: list[Flown], plan: Sizes):
             "fig22_trajectory_90s": plots.trajectory_3d(
                 runs[1].log, "Linear target, d in [20, 100] m (Fig. 22)")}
     claims = []
-    for run, row, fig, empty_claim in ((runs[0], short, "Fig. 10", 26.0),
-                                       (runs[1], long, "Fig. 22", 40.0)):
+    for run, row, fig, empty_claim, paper_t in ((runs[0], short, "Fig. 10", 26.0, 30.0),
+                                                (runs[1], long, "Fig. 22", 40.0, 90.0)):
         s = run.summary
         duration = row["slots"] * run.log.slot_s
         mean_w = s["mean_power_W"]
@@ -523,7 +523,7 @@ def _battery(runs: list[Flown], plan: Sizes):
             f"T = {duration:g} s: battery min {_fmt(s['battery_min_J'])} J vs reserve "
             f"{_fmt(reserve)} J (shortfall {_fmt(s['reserve_violation_J'])} J); mean "
             f"propulsion {_fmt(mean_w, 0)} W, harvest {_fmt(s['harvested_J'] / duration, 0)} W",
-            _verdict(kept),
+            _verdict(kept) if duration >= paper_t else "not tested",
             "with the true solar model (5) the harvest at ~100 m is ~113 W, and tailing a "
             "9 m/s target costs more than the reserve allows (model-notes items 5-6; Table "
             "I's c3 z + c4 overstates the harvest by ~48 %); the planner reports the "
@@ -533,7 +533,7 @@ def _battery(runs: list[Flown], plan: Sizes):
             fig, f"without harvesting the battery supports only ~{empty_claim:g} s of flight",
             f"E0 = {_fmt(s['battery_start_J'])} J lasts {_fmt(endurance, 1)} s without "
             "harvesting" + ("" if empty_s is not None else " (extrapolated at the mean power)"),
-            _verdict(close),
+            _verdict(close) if duration >= paper_t else "not tested",
             "we read 'support' as using up all of E0 (model-notes item 7); the time scales "
             "as E0 over the mean propulsion power of the flown path" + short_note))
     return {"30s": short, "90s": long}, figs, claims

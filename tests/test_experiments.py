@@ -59,11 +59,14 @@ def test_tiny_subset_runs_in_the_pool(base):
         assert r["slots"] == 5 and r["energy_J"] > 0 and r["model_check_agree"]
     assert report.results["airframe"]["rotary-wing"]["airframe"] == "rotary-wing"
     assert "fig10_battery" in report.figures and "fig18_rotary_trajectories" in report.figures
-    assert report.claims and all(c.verdict in ("agree", "disagree", "partly")
+    assert report.claims and all(c.verdict in ("agree", "disagree", "partly", "not tested")
                                  for c in report.claims)
     assert "| Figure |" in report.markdown
     for c in report.claims:
         assert c.figure in report.markdown
+    # a 1 s mission cannot test the 30 s / 90 s battery claims
+    battery = [c for c in report.claims if c.figure in ("Fig. 10", "Fig. 22")]
+    assert battery and all(c.verdict == "not tested" for c in battery)
 
 
 def test_unknown_experiment_is_rejected(base):
