@@ -70,7 +70,8 @@ class ClarabelOptions:
 class DirectSolver:
     """Solves a ``SubProblem``'s compiled program with Clarabel directly.
 
-    Built lazily on the first ``solve`` (cvxpy needs parameter values to compile).
+    Built by ``build()`` or lazily on the first ``solve`` (cvxpy needs parameter
+    values to compile).
     ``modelling_time_s`` and ``solver_time_s`` of the last solve split the wall time
     between the parameter mapping / bookkeeping and Clarabel itself.
     """
@@ -85,7 +86,10 @@ class DirectSolver:
         self.solver_time_s = 0.0
 
     # ---- one-off compilation --------------------------------------------------------
-    def _build(self) -> None:
+    def build(self) -> None:
+        """Compile once (needs every parameter to hold a value)."""
+        if self._built:
+            return
         sub = self.sub
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "Defaulting to the SCIPY backend"
@@ -141,8 +145,7 @@ class DirectSolver:
 
         t0 = time.perf_counter()
         self.sub.set_linearisation(lin)
-        if not self._built:
-            self._build()
+        self.build()
         c, d, a_vals, b = self._data()
         settings = self.options.settings(time_limit_s)
         solver = self._solver if self.options.reuse else None

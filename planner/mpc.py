@@ -23,6 +23,7 @@ class MpcPlanner:
         self.sub = SubProblem(settings, vehicle, airframe=airframe, rotary=rotary,
                               horizon=self.horizon, mu=mu)
         self.sca = ScaSolver(self.sub)
+        self.sub.prepare()  # compile now: the first slot must not pay for it
         self._previous: np.ndarray | None = None  # accelerations of the last plan
 
     @property

@@ -300,6 +300,21 @@ class SubProblem:
 
         self.pconst.value = pconst
 
+    def prepare(self) -> None:
+        """Compile the direct path now (cvxpy's one-off canonicalisation, ~0.2-1 s)
+        rather than inside the first slot. Parameters without a value get zeros:
+        placeholders only, every solve writes all of them."""
+        if self.backend != "direct":
+            return
+        for param in self.problem.parameters():
+            if param.value is None:
+                param.value = np.zeros(param.shape)
+        if self._direct is None:
+            from planner.fastsolve import DirectSolver
+
+            self._direct = DirectSolver(self, self.clarabel_options)
+        self._direct.build()
+
     def solve(self, lin: Linearisation, time_limit_s: float | None = None) -> SolveOutput:
         """Solve (19) at ``lin``: by the direct Clarabel path (``backend = "direct"``,
         planner/fastsolve.py) or through cvxpy (``backend = "cvxpy"``); both solve the

@@ -57,6 +57,17 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", default=None, help="write the results to FILE")
     bench.add_argument("--no-reference", action="store_true",
                        help="skip the fully converged reference run (no quality gap)")
+    bench.add_argument("--max-iter", type=int, default=None,
+                       help="SCA iterations per slot (default: PlannerSettings.sca_max_iter)")
+    bench.add_argument("--sca-tol", type=float, default=None,
+                       help="SCA relative tolerance (default: PlannerSettings.sca_tol)")
+    bench.add_argument("--time-budget", type=float, default=None,
+                       help="per-slot SCA budget, s (default: PlannerSettings.time_budget_s)")
+    bench.add_argument("--no-budget", action="store_true", help="run without a time budget")
+    bench.add_argument("--soak", type=int, default=None, metavar="SLOTS",
+                       help="also fly a SLOTS-long mission and sample RSS (3000 = 10 min)")
+    bench.add_argument("--soak-horizon", type=int, default=100)
+    bench.add_argument("--quiet", action="store_true", help="no per-horizon progress lines")
 
     sim = sub.add_parser("sim", help="run the simulated autopilot (MAVLink) and target (Zenoh)")
     sim.add_argument("--flavor", choices=("ardupilot", "px4"), default="ardupilot")

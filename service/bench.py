@@ -1,0 +1,270 @@
+"""``shadowwing bench``: per-slot planning latency of the real-time planner over a
+closed-loop planner-only mission, its quality gap to a fully converged reference
+run, the scaling of one SCA iteration with the horizon, and memory.
+
+The real-time run uses the scenario with the SCA knobs (sca_max_iter, sca_tol,
+time_budget_s) of ``PlannerSettings``' defaults unless given on the command line.
+The reference runs every slot's SCA to convergence (tol 1e-6, cap 500) on the same
+scenario, horizon and forecasts. The JSON schema is documented in docs/bench.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import platform
+import resource
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from planner.mission import run_mission
+from planner.scenarios import Scenario
+from planner.settings import PlannerSettings
+from planner.summary import summarize
+from planner.types import MissionLog, PlanStatus
+from service.scenario_files import load_scenario
+
+SCHEMA_VERSION = 1
+REFERENCE_TOL = 1e-6
+REFERENCE_MAX_ITER = 500
+BIG_HORIZON = 150  # above this, the default is a shorter mission (the reference is slow)
+BIG_HORIZON_SLOTS = 30
+SOAK_SLOTS = 3000
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process, MB (getrusage: KiB on Linux)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 1024.0 if sys.platform != "darwin" else peak / 2**20
+
+
+def current_rss_mb() -> float:
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - psutil is a dependency of the bench
+        return float("nan")
+    return psutil.Process().memory_info().rss / 2**20
+
+
+def _stats_ms(values_s: list[float]) -> dict[str, float]:
+    ms = np.asarray(values_s, dtype=float) * 1e3
+    return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
+            "max": float(np.max(ms))}
+
+
+def realtime_scenario(scenario: Scenario, max_iter: int | None, tol: float | None,
+                      budget_s: float | None, no_budget: bool = False) -> Scenario:
+    """The scenario with the real-time SCA knobs (defaults of PlannerSettings)."""
+    defaults = PlannerSettings()
+    budget = None if no_budget else (budget_s if budget_s is not None
+                                     else defaults.time_budget_s)
+    planner = dataclasses.replace(
+        scenario.planner,
+        sca_max_iter=max_iter if max_iter is not None else defaults.sca_max_iter,
+        sca_tol=tol if tol is not None else defaults.sca_tol, time_budget_s=budget)
+    return dataclasses.replace(scenario, planner=planner)
+
+
+def _run(scenario: Scenario, horizon: int, slots: int, max_iter: int | None = None,
+         tol: float | None = None) -> tuple[MissionLog, float]:
+    t0 = time.perf_counter()
+    log = run_mission(scenario, horizon=horizon, slots=slots, max_iter=max_iter, tol=tol)
+    return log, time.perf_counter() - t0
+
+
+def _quality(log: MissionLog, scenario: Scenario) -> dict[str, Any]:
+    summary = summarize(log, scenario)
+    return {"objective_J": summary["objective_J"], "energy_used_J": summary["energy_used_J"],
+            "disguise_m2": summary["disguise_m2"], "violations": summary["violations"],
+            "reserve_violation_J": summary["reserve_violation_J"]}
+
+
+def _gap(value: float, reference: float) -> float:
+    return (value - reference) / max(abs(reference), 1e-12)
+
+
+def bench_horizon(scenario: Scenario, horizon: int, slots: int, reference: bool,
+                  reference_scenario: Scenario | None = None) -> dict[str, Any]:
+    """One horizon: the real-time mission, then (optionally) the converged reference."""
+    log, wall = _run(scenario, horizon, slots)
+    results = log.results
+    latency = [r.solve_time_s for r in results]
+    solver = [r.solver_time_s for r in results]
+    iterations = [r.iterations for r in results]
+    total_iter = max(1, sum(iterations))
+    quality = _quality(log, scenario)
+    statuses = {s.value: sum(r.status is s for r in results) for s in PlanStatus}
+    entry: dict[str, Any] = {
+        "horizon": horizon,
+        "slots": len(results),
+        "wall_s": wall,
+        "latency_ms": _stats_ms(latency),
+        "sca_iterations": {"median": float(np.median(iterations)),
+                           "mean": float(np.mean(iterations)), "max": int(max(iterations))},
+        "per_iteration_ms": 1e3 * sum(latency) / total_iter,
+        "solver_ms_per_slot": float(np.median(solver) * 1e3),
+        "modelling_ms_per_slot": float(np.median(np.subtract(latency, solver)) * 1e3),
+        "solver_fraction": float(sum(solver) / max(sum(latency), 1e-12)),
+        "plan_status": statuses,
+        "quality": quality,
+        "reference": None,
+        "peak_rss_mb": peak_rss_mb(),
+    }
+    if reference:
+        ref_sc = reference_scenario or scenario
+        ref_log, ref_wall = _run(ref_sc, horizon, slots, max_iter=REFERENCE_MAX_ITER,
+                                 tol=REFERENCE_TOL)
+        ref_quality = _quality(ref_log, ref_sc)
+        ref_iter = [r.iterations for r in ref_log.results]
+        entry["reference"] = {
+            "wall_s": ref_wall,
+            "sca_tol": REFERENCE_TOL,
+            "sca_max_iter": REFERENCE_MAX_ITER,
+            "cap_hit_slots": int(sum(n >= REFERENCE_MAX_ITER for n in ref_iter)),
+            "sca_iterations": {"median": float(np.median(ref_iter)), "max": int(max(ref_iter))},
+            "quality": ref_quality,
+            "gap": {key: _gap(quality[key], ref_quality[key])
+                    for key in ("objective_J", "energy_used_J", "disguise_m2")},
+        }
+        entry["peak_rss_mb"] = peak_rss_mb()
+    return entry
+
+
+def scaling_exponent(entries: list[dict[str, Any]]) -> float | None:
+    """Least-squares slope of log(per-iteration time) against log(L)."""
+    pts = [(e["horizon"], e["per_iteration_ms"]) for e in entries if e["per_iteration_ms"] > 0]
+    if len({h for h, _ in pts}) < 2:
+        return None
+    x = np.log([h for h, _ in pts])
+    y = np.log([t for _, t in pts])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def soak(scenario: Scenario, horizon: int, slots: int) -> dict[str, Any]:
+    """A long mission (default 3,000 slots = 10 min): RSS sampled every 100 slots."""
+    long = dataclasses.replace(scenario, duration_s=max(scenario.duration_s,
+                                                        slots * scenario.planner.slot_s))
+    samples: list[tuple[int, float]] = []
+
+    def progress(done: int, total: int) -> None:
+        if done % 100 == 0 or done == total:
+            samples.append((done, current_rss_mb()))
+
+    t0 = time.perf_counter()
+    log = run_mission(long, horizon=horizon, slots=slots, progress=progress)
+    wall = time.perf_counter() - t0
+    rss = [m for _, m in samples]
+    # growth: last tenth against the second tenth (after warm-up allocations)
+    tenth = max(1, len(rss) // 10)
+    growth = float(np.mean(rss[-tenth:]) - np.mean(rss[tenth:2 * tenth])) if len(rss) >= 3 else 0.0
+    return {"horizon": horizon, "slots": slots, "wall_s": wall,
+            "latency_ms": _stats_ms([r.solve_time_s for r in log.results]),
+            "rss_mb": [[n, m] for n, m in samples], "rss_growth_mb": growth,
+            "peak_rss_mb": peak_rss_mb()}
+
+
+def _machine() -> dict[str, Any]:
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    import os
+
+    import clarabel
+    import cvxpy
+
+    return {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version(),
+            "cvxpy": cvxpy.__version__, "clarabel": clarabel.__version__}
+
+
+def format_table(report: dict[str, Any]) -> str:
+    head = (f"{'L':>5} {'slots':>5} {'med ms':>8} {'p95 ms':>8} {'max ms':>8} {'it/slot':>7} "
+            f"{'ms/it':>7} {'solver%':>7} {'obj gap':>9} {'E gap':>9} {'disg gap':>9} "
+            f"{'ref s':>7} {'RSS MB':>7}")
+    lines = [head]
+    for e in report["horizons"]:
+        ref = e["reference"]
+        gaps = (["{:+.3%}".format(ref["gap"][k]) for k in ("objective_J", "energy_used_J",
+                                                            "disguise_m2")]
+                if ref else ["-", "-", "-"])
+        lines.append(
+            f"{e['horizon']:>5} {e['slots']:>5} {e['latency_ms']['median']:>8.1f} "
+            f"{e['latency_ms']['p95']:>8.1f} {e['latency_ms']['max']:>8.1f} "
+            f"{e['sca_iterations']['mean']:>7.2f} {e['per_iteration_ms']:>7.1f} "
+            f"{100 * e['solver_fraction']:>6.0f}% {gaps[0]:>9} {gaps[1]:>9} {gaps[2]:>9} "
+            f"{(ref['wall_s'] if ref else float('nan')):>7.1f} {e['peak_rss_mb']:>7.0f}")
+    exp = report["scaling_exponent"]
+    lines.append("per-iteration time ~ L^" + (f"{exp:.2f}" if exp is not None else "?")
+                 + " (least squares over the horizons above)")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    scenario = load_scenario(args.scenario)
+    rt = realtime_scenario(scenario, getattr(args, "max_iter", None),
+                           getattr(args, "sca_tol", None), getattr(args, "time_budget", None),
+                           getattr(args, "no_budget", False))
+    reference_sc = dataclasses.replace(
+        scenario, planner=dataclasses.replace(scenario.planner, time_budget_s=None))
+    quiet = getattr(args, "quiet", False)
+    st = rt.planner
+    report: dict[str, Any] = {
+        "schema_version": SCHEMA_VERSION,
+        "scenario": args.scenario,
+        "machine": _machine(),
+        "settings": {"sca_max_iter": st.sca_max_iter, "sca_tol": st.sca_tol,
+                     "time_budget_s": st.time_budget_s, "solver_tol": st.solver_tol},
+        "horizons": [],
+        "scaling_exponent": None,
+        "soak": None,
+    }
+    for horizon in args.horizons:
+        slots = args.slots if args.slots is not None else (
+            scenario.slots if horizon <= BIG_HORIZON else min(scenario.slots,
+                                                              BIG_HORIZON_SLOTS))
+        entry = bench_horizon(rt, horizon, slots, not args.no_reference, reference_sc)
+        report["horizons"].append(entry)
+        if not quiet:
+            ref = entry["reference"]
+            extra = (f"; reference {ref['wall_s']:.1f} s, objective gap "
+                     f"{ref['gap']['objective_J']:+.3%}"
+                     + (f", CAP HIT in {ref['cap_hit_slots']} slots"
+                        if ref["cap_hit_slots"] else "") if ref else "")
+            print(f"L = {horizon}: {slots} slots, p95 {entry['latency_ms']['p95']:.1f} ms"
+                  f"{extra}", file=sys.stderr, flush=True)
+    report["scaling_exponent"] = scaling_exponent(report["horizons"])
+    soak_slots = getattr(args, "soak", None)
+    if soak_slots:
+        report["soak"] = soak(rt, getattr(args, "soak_horizon", 100), soak_slots)
+    report["peak_rss_mb"] = peak_rss_mb()
+    print(format_table(report))
+    if report["soak"]:
+        s = report["soak"]
+        print(f"soak: {s['slots']} slots at L = {s['horizon']} in {s['wall_s']:.0f} s, "
+              f"p95 {s['latency_ms']['p95']:.1f} ms, RSS growth {s['rss_growth_mb']:+.1f} MB, "
+              f"peak RSS {s['peak_rss_mb']:.0f} MB")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(_finite(report), fh, indent=2)
+            fh.write("\n")
+    return 0
+
+
+def _finite(obj: Any) -> Any:
+    """JSON has no NaN: non-finite numbers become null."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj

@@ -1,0 +1,83 @@
+"""``shadowwing bench`` end to end on a tiny configuration; its JSON is checked
+against the schema documented in docs/bench.md (the fenced json block)."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+from service import bench, cli
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "bench.md"
+
+
+def documented_schema() -> dict:
+    text = DOC.read_text(encoding="utf-8")
+    section = text.split("## JSON schema", 1)[1]
+    block = re.search(r"```json\n(.*?)```", section, re.S)
+    assert block, "docs/bench.md must hold the schema in a ```json block"
+    schema = json.loads(block.group(1))
+    jsonschema.Draft202012Validator.check_schema(schema)
+    return schema
+
+
+def test_bench_end_to_end_writes_documented_json(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    rc = cli.main(["bench", "--horizons", "8,12", "--slots", "4", "--json", str(out),
+                   "--quiet"])
+    assert rc == 0
+    report = json.loads(out.read_text(encoding="utf-8"))
+    jsonschema.validate(report, documented_schema())
+    assert report["schema_version"] == bench.SCHEMA_VERSION
+    assert [e["horizon"] for e in report["horizons"]] == [8, 12]
+    for entry in report["horizons"]:
+        assert entry["slots"] == 4
+        assert entry["latency_ms"]["median"] <= entry["latency_ms"]["p95"] \
+            <= entry["latency_ms"]["max"]
+        ref = entry["reference"]
+        for key, gap in ref["gap"].items():
+            expected = (entry["quality"][key] - ref["quality"][key]) / abs(ref["quality"][key])
+            assert gap == pytest.approx(expected)
+        assert ref["sca_tol"] == bench.REFERENCE_TOL
+    assert isinstance(report["scaling_exponent"], float)
+    table = capsys.readouterr().out
+    assert "p95 ms" in table and "L^" in table
+
+
+def test_bench_without_reference_and_with_overrides(tmp_path):
+    out = tmp_path / "bench.json"
+    rc = cli.main(["bench", "--horizons", "8", "--slots", "3", "--no-reference",
+                   "--max-iter", "2", "--time-budget", "0.5", "--json", str(out), "--quiet"])
+    assert rc == 0
+    report = json.loads(out.read_text(encoding="utf-8"))
+    jsonschema.validate(report, documented_schema())
+    assert report["horizons"][0]["reference"] is None
+    assert report["settings"]["sca_max_iter"] == 2
+    assert report["settings"]["time_budget_s"] == 0.5
+    assert report["horizons"][0]["sca_iterations"]["max"] <= 2
+    assert report["scaling_exponent"] is None  # one horizon: nothing to fit
+
+
+def test_scaling_exponent_fit():
+    entries = [{"horizon": h, "per_iteration_ms": 0.3 * h} for h in (50, 100, 200, 400)]
+    assert bench.scaling_exponent(entries) == pytest.approx(1.0)
+    entries = [{"horizon": h, "per_iteration_ms": 1e-3 * h**2} for h in (50, 100)]
+    assert bench.scaling_exponent(entries) == pytest.approx(2.0)
+
+
+@pytest.mark.slow
+def test_soak_memory_does_not_grow(tmp_path):
+    """10 minutes of slots (3,000) at L = 100: RSS flat after warm-up."""
+    out = tmp_path / "soak.json"
+    rc = cli.main(["bench", "--horizons", "20", "--slots", "2", "--no-reference",
+                   "--soak", "3000", "--soak-horizon", "100", "--json", str(out), "--quiet"])
+    assert rc == 0
+    report = json.loads(out.read_text(encoding="utf-8"))
+    jsonschema.validate(report, documented_schema())
+    soak = report["soak"]
+    assert soak["slots"] == 3000
+    assert abs(soak["rss_growth_mb"]) < 20.0
