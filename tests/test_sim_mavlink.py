@@ -290,3 +290,27 @@ def test_garbage_bytes_do_not_crash_the_endpoint(tmp_path):
         finally:
             gcs.close()
         assert sim.stop() == 0
+
+
+def test_signing_key_rejects_unsigned_commands(tmp_path):
+    import hashlib
+
+    key_file = tmp_path / "signing.key"
+    key_file.write_text("shadowwing test passphrase\n")
+    key = hashlib.sha256(b"shadowwing test passphrase").digest()  # MAVProxy's convention
+    port = free_port()
+    with SimProcess(tmp_path, "--flavor", "ardupilot", "--mavlink",
+                    f"udpout:127.0.0.1:{port}", "--speedup", "2", "--airborne",
+                    f"--signing-key={key_file}") as sim:
+        gcs = gcs_link(port)
+        try:
+            hb = recv(gcs, "HEARTBEAT", 10.0)  # signed frames are readable without a key
+            assert hb is not None and hb.get_header().incompat_flags & 1  # signed
+            gcs.mav.param_set_send(1, 1, b"TKOFF_ALT", 77.0,
+                                   mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+            assert recv(gcs, "PARAM_VALUE", 2.0, lambda m: m.param_id == "TKOFF_ALT") is None
+            gcs.setup_signing(key, sign_outgoing=True)
+            set_param(gcs, "TKOFF_ALT", 77.0)
+        finally:
+            gcs.close()
+        assert sim.alive()
