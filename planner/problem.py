@@ -43,6 +43,10 @@ from planner.taylor import cube_tangent, distance_tangent, norm_tangent
 
 K_XI = 100.0  # xi (~ V^3, up to 27 000) is carried in units of 100 m^3/s^3
 K_E = 1000.0  # battery energy is carried in kJ
+# The program's bounds sit this far inside the exact ones (m, m/s; a tenth of it for
+# accelerations and pitch sines), so the solver's tolerance never shows up as an
+# exact-constraint violation.
+EDGE = 1e-3
 
 
 @dataclass(frozen=True)
@@ -114,7 +118,8 @@ class SubProblem:
                  Q == q_prev + dt * v_prev + 0.5 * dt**2 * A]  # (12c)
         a_max = af.a_max_m_s2 if airframe == "fixed-wing" else self.rotary.a_max_m_s2
         v_max = af.v_max_m_s if airframe == "fixed-wing" else self.rotary.v_max_m_s
-        cons += [cp.norm(A, 2, axis=1) <= a_max, cp.norm(V, 2, axis=1) <= v_max]  # (12e)
+        cons += [cp.norm(A, 2, axis=1) <= a_max - 0.1 * EDGE,
+                 cp.norm(V, 2, axis=1) <= v_max - EDGE]  # (12e)
 
         # distance band (12f), (16c) with elastic slack, altitude (12f)
         cons += [cp.norm(Q - self.B, 2, axis=1) <= self.dmax + s_d,
@@ -169,9 +174,9 @@ class SubProblem:
         zeta = cp.Variable(L, name="zeta")  # (14c) slack, slots 0..L-1
         gg = cp.Variable(L, name="gg")  # >= |u_k|^2 / zeta_k (induced-drag term)
         r = cp.Variable(L - 1, name="r")  # >= |v_k|, k = 1..L-1
-        cons += [gamma1 >= af.v_min_m_s,  # (16a)
-                 V[:, 2] <= af.sin_climb_max * gamma1,  # (1f), (16a)
-                 -V[:, 2] <= af.sin_dive_max * gamma1,  # dive limit (model-notes item 8)
+        cons += [gamma1 >= af.v_min_m_s + EDGE,  # (16a)
+                 V[:, 2] <= (af.sin_climb_max - 0.1 * EDGE) * gamma1,  # (1f), (16a)
+                 -V[:, 2] <= (af.sin_dive_max - 0.1 * EDGE) * gamma1,  # dive (model-notes 8)
                  zeta[0] <= self.s0, zeta[1:] <= gamma1[:-1], zeta >= af.v_min_m_s,  # (14e)
                  cp.norm(Vs, 2, axis=1) <= r]
         extra = 0
@@ -244,9 +249,9 @@ class SubProblem:
         self.Nrm.value = n
         self.nb.value = -minus_nb
         margin = np.minimum(lin.margin_m, 0.45 * (st.d_max_m - st.d_min_m))
-        self.dmax.value = st.d_max_m - margin
-        self.dmin.value = st.d_min_m + margin
-        self.zmin.value = st.z_min_m - q0[2]
+        self.dmax.value = st.d_max_m - margin - EDGE
+        self.dmin.value = st.d_min_m + margin + EDGE
+        self.zmin.value = st.z_min_m + EDGE - q0[2]
         self.zmax.value = st.z_max_m - q0[2]
         self.sol_slope.value = lin.solar_slope_w_m
         self.sol_int.value = lin.solar_intercept_w + lin.solar_slope_w_m * q0[2]
