@@ -16,6 +16,7 @@ updated in place instead of rebuilt.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from dataclasses import dataclass
@@ -41,19 +42,23 @@ class ClarabelOptions:
     ``tol`` sets tol_gap_abs, tol_gap_rel and tol_feas. Iterative refinement is
     loosened, never disabled (without it Clarabel stalls at InsufficientProgress).
     ``reuse``: update one solver in place rather than building one per solve.
+    ``retry_strict``: after a numerical failure, solve once more with Clarabel's
+    default (strict) refinement.
     """
 
     tol: float = 1e-6
     refinement_reltol: float = 1e-10
     refinement_abstol: float = 1e-10
+    refinement_max_iter: int = 10
     max_iter: int = 100
     reuse: bool = True
+    retry_strict: bool = True
 
     def __post_init__(self) -> None:
         if not (self.tol > 0 and self.refinement_reltol > 0 and self.refinement_abstol > 0):
             raise ValueError("ClarabelOptions tolerances must be > 0")
-        if self.max_iter < 1:
-            raise ValueError("ClarabelOptions.max_iter must be >= 1")
+        if self.max_iter < 1 or self.refinement_max_iter < 1:
+            raise ValueError("ClarabelOptions.max_iter and refinement_max_iter must be >= 1")
 
     def settings(self, time_limit_s: float | None = None) -> clarabel.DefaultSettings:
         s = clarabel.DefaultSettings()
@@ -61,6 +66,7 @@ class ClarabelOptions:
         s.tol_gap_abs = s.tol_gap_rel = s.tol_feas = self.tol
         s.iterative_refinement_reltol = self.refinement_reltol
         s.iterative_refinement_abstol = self.refinement_abstol
+        s.iterative_refinement_max_iter = self.refinement_max_iter
         s.max_iter = self.max_iter
         s.presolve_enable = False  # keeps data updates allowed (b has no infinite rows)
         s.time_limit = float("inf") if time_limit_s is None else max(time_limit_s, 1e-4)
@@ -82,6 +88,7 @@ class DirectSolver:
         self._built = False
         self._solver: clarabel.DefaultSolver | None = None
         self.last_iterations = 0
+        self.retries = 0  # solves repeated with strict refinement (numerical trouble)
         self.modelling_time_s = 0.0
         self.solver_time_s = 0.0
 
@@ -130,6 +137,24 @@ class DirectSolver:
         self._built = True
 
     # ---- per solve ------------------------------------------------------------------
+    def _clarabel(self, c: np.ndarray, a_vals: np.ndarray, b: np.ndarray,
+                  options: ClarabelOptions, time_limit_s: float | None):
+        settings = options.settings(time_limit_s)
+        solver = self._solver if options.reuse else None
+        try:
+            if solver is not None and solver.is_data_update_allowed():
+                solver.update(q=c, A=a_vals, b=b, settings=settings)
+            else:
+                a = sp.csc_matrix((a_vals, self._a_indices, self._a_indptr),
+                                  shape=(self._m, self._n))
+                solver = clarabel.DefaultSolver(self._P, c, a, b, self._cones, settings)
+                self._solver = solver
+            sol = solver.solve()
+            return sol, str(sol.status).split(".")[-1]
+        except Exception as exc:  # noqa: BLE001 - a numerical failure is a status
+            self._solver = None
+            return None, f"solver_error: {exc}"
+
     def _data(self) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
         theta = self._theta
         for param, col, size in self._params:
@@ -147,22 +172,17 @@ class DirectSolver:
         self.sub.set_linearisation(lin)
         self.build()
         c, d, a_vals, b = self._data()
-        settings = self.options.settings(time_limit_s)
-        solver = self._solver if self.options.reuse else None
         t1 = time.perf_counter()
-        try:
-            if solver is not None and solver.is_data_update_allowed():
-                solver.update(q=c, A=a_vals, b=b, settings=settings)
-            else:
-                a = sp.csc_matrix((a_vals, self._a_indices, self._a_indptr),
-                                  shape=(self._m, self._n))
-                solver = clarabel.DefaultSolver(self._P, c, a, b, self._cones, settings)
-                self._solver = solver
-            sol = solver.solve()
-            status = str(sol.status).split(".")[-1]
-        except Exception as exc:  # noqa: BLE001 - a numerical failure is a status
-            self._solver = None
-            sol, status = None, f"solver_error: {exc}"
+        sol, status = self._clarabel(c, a_vals, b, self.options, time_limit_s)
+        if status not in _OK and status not in _FAILED and self.options.retry_strict:
+            # NumericalError / InsufficientProgress with loosened refinement: once more
+            # with Clarabel's default (strict) refinement, within the time left
+            left = None if time_limit_s is None else time_limit_s - (time.perf_counter() - t1)
+            if left is None or left > 0:
+                strict = dataclasses.replace(self.options, refinement_reltol=1e-13,
+                                             refinement_abstol=1e-12)
+                sol, status = self._clarabel(c, a_vals, b, strict, left)
+                self.retries += 1
         t2 = time.perf_counter()
         self.solver_time_s = t2 - t1
         ok = sol is not None and status in _OK

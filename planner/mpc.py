@@ -13,8 +13,17 @@ from planner.sca import ScaSolver, clip_accel, rollout
 from planner.settings import PlannerSettings, RotaryWingSettings, VehicleModel
 from planner.types import MonitorState, PlanResult, PlanStatus, TargetForecast
 
+COLD_START_MAX_ITER = 200
+COLD_START_TOL = 1e-6
+
 
 class MpcPlanner:
+    """``converge_cold_start``: without a previous plan (first slot, after ``reset``)
+    the SCA runs to convergence (COLD_START_TOL, COLD_START_MAX_ITER) and ignores the
+    time budget: a real-time-iteration planner (one or two SCA iterations per slot)
+    tracks the optimum only from a converged start. Plan that slot before engaging.
+    An explicit ``max_iter`` passed to ``step`` is always obeyed."""
+
     def __init__(self, settings: PlannerSettings, vehicle: VehicleModel,
                  airframe: str = "fixed-wing", rotary: RotaryWingSettings | None = None,
                  horizon: int | None = None, mu: tuple[float, float] | None = None) -> None:
@@ -25,6 +34,7 @@ class MpcPlanner:
         self.sca = ScaSolver(self.sub)
         self.sub.prepare()  # compile now: the first slot must not pay for it
         self._previous: np.ndarray | None = None  # accelerations of the last plan
+        self.converge_cold_start = True
 
     @property
     def mu(self) -> tuple[float, float]:
@@ -47,7 +57,10 @@ class MpcPlanner:
                              f"got {forecast.position_m.shape}")
         init = self.warm_start()
         deadline = None
-        if st.time_budget_s is not None:
+        if self._previous is None and self.converge_cold_start and max_iter is None:
+            max_iter = max(COLD_START_MAX_ITER, st.sca_max_iter)
+            tol = min(COLD_START_TOL, st.sca_tol if tol is None else tol)
+        elif st.time_budget_s is not None:
             deadline = time.perf_counter() + st.time_budget_s
         result = self.sca.solve(state, forecast, init, max_iter=max_iter, tol=tol,
                                 deadline_s=deadline)

@@ -96,6 +96,7 @@ def bench_horizon(scenario: Scenario, horizon: int, slots: int, reference: bool,
     solver = [r.solver_time_s for r in results]
     iterations = [r.iterations for r in results]
     total_iter = max(1, sum(iterations))
+    warm_it = iterations[1:] or iterations  # slot 0 is the cold start
     quality = _quality(log, scenario)
     statuses = {s.value: sum(r.status is s for r in results) for s in PlanStatus}
     entry: dict[str, Any] = {
@@ -103,8 +104,10 @@ def bench_horizon(scenario: Scenario, horizon: int, slots: int, reference: bool,
         "slots": len(results),
         "wall_s": wall,
         "latency_ms": _stats_ms(latency),
-        "sca_iterations": {"median": float(np.median(iterations)),
-                           "mean": float(np.mean(iterations)), "max": int(max(iterations))},
+        "sca_iterations": {"median": float(np.median(warm_it)),
+                           "mean": float(np.mean(warm_it)), "max": int(max(warm_it))},
+        "cold_start": {"latency_ms": 1e3 * latency[0], "iterations": iterations[0],
+                       "status": results[0].status.value},
         "per_iteration_ms": 1e3 * sum(latency) / total_iter,
         "solver_ms_per_slot": float(np.median(solver) * 1e3),
         "modelling_ms_per_slot": float(np.median(np.subtract(latency, solver)) * 1e3),

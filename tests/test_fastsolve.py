@@ -53,8 +53,10 @@ def _pair(scenario, options: ClarabelOptions | None):
 
 def test_same_settings_same_solution(scenario, instances):
     """Same program, same Clarabel settings: the paths agree within the solver
-    tolerance (not to rounding: the cvxpy path drops explicit zeros from A, the
-    direct path keeps them for in-place updates, so the KKT ordering differs)."""
+    tolerance, not to rounding (the cvxpy path drops explicit zeros from A, the
+    direct path keeps them for in-place updates, so the KKT ordering differs). The
+    objective inherits tol_feas times the duals of the elastic penalties (large by
+    design), hence 1e-4 relative for a 1e-6 solver tolerance."""
     tol = scenario.planner.solver_tol
     fast, slow = _pair(scenario, ClarabelOptions(tol=tol, refinement_reltol=1e-13,
                                                  refinement_abstol=1e-12))
@@ -62,8 +64,8 @@ def test_same_settings_same_solution(scenario, instances):
     for lin in instances:
         a, b = slow.solve(lin), fast.solve(lin)
         assert a.status == b.status == "optimal"
-        assert b.objective_j == pytest.approx(a.objective_j, rel=20 * tol)
-        assert b.energy_j == pytest.approx(a.energy_j, rel=20 * tol)
+        assert b.objective_j == pytest.approx(a.objective_j, rel=100 * tol)
+        assert b.energy_j == pytest.approx(a.energy_j, rel=100 * tol)
         np.testing.assert_allclose(b.accel_m_s2, a.accel_m_s2, atol=1e-2)
         assert b.slack_dist_m == pytest.approx(a.slack_dist_m, abs=1e-3)
         assert b.slack_energy_j == pytest.approx(a.slack_energy_j, rel=1e-4, abs=1e-3)
@@ -131,8 +133,8 @@ def test_anytime_stops_within_one_iteration_of_the_budget(scenario):
     budget_s = 2.5 * one_iteration_s
     settings = dataclasses.replace(scenario.planner, time_budget_s=budget_s)
     planner = MpcPlanner(settings, scenario.vehicle, horizon=L)
-    planner.step(state, forecast, max_iter=1)  # compile outside the measurement
-    planner.reset()
+    cold = planner.step(state, forecast)  # the cold start converges, ignoring the budget
+    assert cold.status is PlanStatus.CONVERGED and cold.iterations > 1
     result = planner.step(state, forecast, max_iter=500, tol=1e-12)
     assert result.status is PlanStatus.DEADLINE
     assert 1 <= result.iterations < 500
