@@ -18,11 +18,11 @@ COLD_START_TOL = 1e-6
 
 
 class MpcPlanner:
-    """``converge_cold_start``: without a previous plan (first slot, after ``reset``)
-    the SCA runs to convergence (COLD_START_TOL, COLD_START_MAX_ITER) and ignores the
-    time budget: a real-time-iteration planner (one or two SCA iterations per slot)
-    tracks the optimum only from a converged start. Plan that slot before engaging.
-    An explicit ``max_iter`` passed to ``step`` is always obeyed."""
+    """Without a previous plan (first slot, after ``reset``) the time budget does not
+    apply, and with ``converge_cold_start`` the SCA runs to convergence
+    (COLD_START_TOL, COLD_START_MAX_ITER): a real-time-iteration planner (one or two
+    SCA iterations per slot) tracks the optimum only from a converged start. Plan
+    that slot before engaging. An explicit ``max_iter`` passed to ``step`` is always obeyed."""
 
     def __init__(self, settings: PlannerSettings, vehicle: VehicleModel,
                  airframe: str = "fixed-wing", rotary: RotaryWingSettings | None = None,
@@ -57,9 +57,10 @@ class MpcPlanner:
                              f"got {forecast.position_m.shape}")
         init = self.warm_start()
         deadline = None
-        if self._previous is None and self.converge_cold_start and max_iter is None:
-            max_iter = max(COLD_START_MAX_ITER, st.sca_max_iter)
-            tol = min(COLD_START_TOL, st.sca_tol if tol is None else tol)
+        if self._previous is None:  # cold start: no budget (nothing to fall back on)
+            if self.converge_cold_start and max_iter is None:
+                max_iter = max(COLD_START_MAX_ITER, st.sca_max_iter)
+                tol = min(COLD_START_TOL, st.sca_tol if tol is None else tol)
         elif st.time_budget_s is not None:
             deadline = time.perf_counter() + st.time_budget_s
         result = self.sca.solve(state, forecast, init, max_iter=max_iter, tol=tol,

@@ -158,6 +158,7 @@ class SubProblem:
         self.backend = "direct"
         self.clarabel_options = None  # fastsolve.ClarabelOptions; None = its defaults
         self._direct = None
+        self.time_limit_s: float | None = None  # cap of the next direct solve, s
 
     # ---- power surrogates ---------------------------------------------------------
     def _fixed_wing_power(self, cons: list, v_prev) -> cp.Expression:
@@ -323,8 +324,11 @@ class SubProblem:
     def solve(self, lin: Linearisation, time_limit_s: float | None = None) -> SolveOutput:
         """Solve (19) at ``lin``: by the direct Clarabel path (``backend = "direct"``,
         planner/fastsolve.py) or through cvxpy (``backend = "cvxpy"``); both solve the
-        same compiled conic program. ``time_limit_s`` caps the direct solve (a solve
-        cut short is reported as failed, never returned half-done)."""
+        same compiled conic program. ``time_limit_s`` (default: the attribute
+        ``self.time_limit_s``, set by the anytime SCA) caps the direct solve; a solve
+        cut short is reported as failed (status "time_limit"), never half-done."""
+        if time_limit_s is None:
+            time_limit_s = self.time_limit_s
         if self.backend == "direct":
             if self._direct is None:
                 from planner.fastsolve import DirectSolver

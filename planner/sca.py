@@ -90,7 +90,8 @@ class ScaSolver:
                 ref_position_m=ref.position_m, ref_velocity_m_s=ref.velocity_m_s,
                 ref_accel_m_s2=ref.accel_m_s2, solar_slope_w_m=slope,
                 solar_intercept_w=intercept)
-            out = sub.solve(lin) if time_left is None else sub.solve(lin, time_limit_s=time_left)
+            sub.time_limit_s = time_left  # read by the direct path; None = no cap
+            out = sub.solve(lin)
             solver_time += out.solver_time_s
             last_iter_s = time.perf_counter() - t_iter
             if not out.ok:
@@ -107,6 +108,7 @@ class ScaSolver:
                     1.0, abs(history[-1])):
                 status = PlanStatus.CONVERGED
                 break
+        sub.time_limit_s = None
         elapsed = time.perf_counter() - t_start
         if best is None:
             return PlanResult(status=PlanStatus.FALLBACK, plan=ref, objective_j=float("nan"),

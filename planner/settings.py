@@ -149,7 +149,9 @@ class PlannerSettings:
     load_factor_bound: str = "projection"
     # SCA (Algorithm 1)
     sca_tol: float = 1e-4  # relative objective change that ends the SCA loop
-    sca_max_iter: int = 30
+    # Real-time iteration: one SCA iteration per slot from the shifted previous plan
+    # (the cold start converges; see planner/mpc.py and docs/bench.md)
+    sca_max_iter: int = 1
     # Elastic constraints: penalty per metre of distance-band slack, per joule of
     # reserve slack (in objective units, J). Large: slack is a last resort.
     slack_penalty_dist_per_m: float = 200.0
@@ -163,7 +165,7 @@ class PlannerSettings:
     terminal_kinetic_credit: bool = True
     # Solver
     solver_tol: float = 1e-6
-    time_budget_s: float | None = None  # anytime mode: stop SCA when spent (None = no deadline)
+    time_budget_s: float | None = 0.15  # anytime mode: stop SCA when spent (None = no deadline)
 
     def __post_init__(self) -> None:
         s = "planner"
