@@ -22,10 +22,15 @@ from typing import Any
 import numpy as np
 
 from planner.mission import run_mission
+from planner.mpc import MpcPlanner
+from planner.power import propulsion_power_w, solar_power_w
+from planner.predictor import TargetForecaster
+from planner.sca import clip_accel
 from planner.scenarios import Scenario
 from planner.settings import PlannerSettings
 from planner.summary import summarize
-from planner.types import MissionLog, PlanStatus
+from planner.targets import TargetTrajectory
+from planner.types import MissionLog, MonitorState, PlanStatus
 from service.scenario_files import load_scenario
 
 SCHEMA_VERSION = 1
@@ -148,26 +153,44 @@ def scaling_exponent(entries: list[dict[str, Any]]) -> float | None:
 
 
 def soak(scenario: Scenario, horizon: int, slots: int) -> dict[str, Any]:
-    """A long mission (default 3,000 slots = 10 min): RSS sampled every 100 slots."""
-    long = dataclasses.replace(scenario, duration_s=max(scenario.duration_s,
-                                                        slots * scenario.planner.slot_s))
-    samples: list[tuple[int, float]] = []
-
-    def progress(done: int, total: int) -> None:
-        if done % 100 == 0 or done == total:
-            samples.append((done, current_rss_mb()))
-
+    """A long closed loop (default 3,000 slots = 10 min of flight) that keeps no log,
+    so RSS reflects the planner alone: forecast, plan, fly the first acceleration on
+    the exact dynamics, book the battery. RSS is sampled every 100 slots."""
+    st = scenario.planner
+    dt = st.slot_s
+    trajectory = TargetTrajectory(scenario.target, max(scenario.duration_s, slots * dt) + 60.0)
+    forecaster = TargetForecaster(scenario.forecast, trajectory, scenario.seed)
+    planner = MpcPlanner(st, scenario.vehicle, horizon=horizon)
+    start = scenario.start
+    q = np.array([start.x_m, start.y_m, start.z_m], dtype=float)
+    v = np.array([start.vx_m_s, start.vy_m_s, start.vz_m_s], dtype=float)
+    battery = scenario.vehicle.battery
+    e = battery.capacity_j if start.battery_j is None else float(start.battery_j)
+    latency = np.empty(slots)
+    statuses = dict.fromkeys((s.value for s in PlanStatus), 0)
+    samples: list[list[float]] = []
     t0 = time.perf_counter()
-    log = run_mission(long, horizon=horizon, slots=slots, progress=progress)
+    for k in range(slots):
+        forecast = forecaster.forecast(k * dt, dt, horizon)
+        result = planner.step(MonitorState(k * dt, q, v, e), forecast)
+        latency[k] = result.solve_time_s
+        statuses[result.status.value] += 1
+        a = clip_accel(result.plan.accel_m_s2[0], planner.sca.a_max)
+        power = float(propulsion_power_w(v[None], a[None], scenario.vehicle.airframe,
+                                         st.power_mode)[0])
+        e += (float(solar_power_w(q[2], scenario.vehicle.solar)) - power) * dt
+        q = q + v * dt + 0.5 * a * dt**2
+        v = v + a * dt
+        if (k + 1) % 100 == 0 or k + 1 == slots:
+            samples.append([k + 1, current_rss_mb()])
     wall = time.perf_counter() - t0
     rss = [m for _, m in samples]
     # growth: last tenth against the second tenth (after warm-up allocations)
     tenth = max(1, len(rss) // 10)
     growth = float(np.mean(rss[-tenth:]) - np.mean(rss[tenth:2 * tenth])) if len(rss) >= 3 else 0.0
     return {"horizon": horizon, "slots": slots, "wall_s": wall,
-            "latency_ms": _stats_ms([r.solve_time_s for r in log.results]),
-            "rss_mb": [[n, m] for n, m in samples], "rss_growth_mb": growth,
-            "peak_rss_mb": peak_rss_mb()}
+            "latency_ms": _stats_ms(list(latency)), "plan_status": statuses,
+            "rss_mb": samples, "rss_growth_mb": growth, "peak_rss_mb": peak_rss_mb()}
 
 
 def _machine() -> dict[str, Any]:
