@@ -267,6 +267,8 @@ def run(args) -> int:
                         if ref["cap_hit_slots"] else "") if ref else "")
             print(f"L = {horizon}: {slots} slots, p95 {entry['latency_ms']['p95']:.1f} ms"
                   f"{extra}", file=sys.stderr, flush=True)
+        if args.json:  # after every horizon, so that a long run can be inspected
+            _write(args.json, report)
     report["scaling_exponent"] = scaling_exponent(report["horizons"])
     soak_slots = getattr(args, "soak", None)
     if soak_slots:
@@ -279,10 +281,14 @@ def run(args) -> int:
               f"p95 {s['latency_ms']['p95']:.1f} ms, RSS growth {s['rss_growth_mb']:+.1f} MB, "
               f"peak RSS {s['peak_rss_mb']:.0f} MB")
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(_finite(report), fh, indent=2)
-            fh.write("\n")
+        _write(args.json, report)
     return 0
+
+
+def _write(path: str, report: dict[str, Any]) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(_finite(report), fh, indent=2)
+        fh.write("\n")
 
 
 def _finite(obj: Any) -> Any:
