@@ -169,12 +169,15 @@ def soak(scenario: Scenario, horizon: int, slots: int) -> dict[str, Any]:
     latency = np.empty(slots)
     statuses = dict.fromkeys((s.value for s in PlanStatus), 0)
     samples: list[list[float]] = []
+    reasons: dict[str, int] = {}
     t0 = time.perf_counter()
     for k in range(slots):
         forecast = forecaster.forecast(k * dt, dt, horizon)
         result = planner.step(MonitorState(k * dt, q, v, e), forecast)
         latency[k] = result.solve_time_s
         statuses[result.status.value] += 1
+        if result.message:
+            reasons[result.message] = reasons.get(result.message, 0) + 1
         a = clip_accel(result.plan.accel_m_s2[0], planner.sca.a_max)
         power = float(propulsion_power_w(v[None], a[None], scenario.vehicle.airframe,
                                          st.power_mode)[0])
@@ -190,6 +193,7 @@ def soak(scenario: Scenario, horizon: int, slots: int) -> dict[str, Any]:
     growth = float(np.mean(rss[-tenth:]) - np.mean(rss[tenth:2 * tenth])) if len(rss) >= 3 else 0.0
     return {"horizon": horizon, "slots": slots, "wall_s": wall,
             "latency_ms": _stats_ms(list(latency)), "plan_status": statuses,
+            "messages": reasons,
             "rss_mb": samples, "rss_growth_mb": growth, "peak_rss_mb": peak_rss_mb()}
 
 

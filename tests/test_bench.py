@@ -80,4 +80,4 @@ def test_soak_memory_does_not_grow(tmp_path):
     jsonschema.validate(report, documented_schema())
     soak = report["soak"]
     assert soak["slots"] == 3000
-    assert abs(soak["rss_growth_mb"]) < 20.0
+    assert abs(soak["rss_growth_mb"]) < 5.0  # measured: +0.0 MB (docs/bench.md)
