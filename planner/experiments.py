@@ -34,6 +34,16 @@ EXPERIMENTS = ("convergence", "horizon", "weights", "offline", "estimation", "ai
                "pareto", "targets", "battery")
 MAX_WORKERS = 2
 PAPER_MU = (0.4, 0.6)
+# The paper runs Algorithm 1 "until convergence" at every slot and reports that 15
+# iterations per slot suffice (Fig. 5). The experiments do the same, not the daemon's
+# real-time defaults (one SCA iteration per slot within a time budget).
+PAPER_SCA = {"sca_max_iter": 15, "sca_tol": 1e-4, "time_budget_s": None}
+
+
+def paper_solve(scenario: Scenario) -> Scenario:
+    """The scenario with the paper's per-slot SCA (converged, no deadline)."""
+    return dataclasses.replace(scenario, planner=dataclasses.replace(scenario.planner,
+                                                                     **PAPER_SCA))
 
 
 @dataclass(frozen=True)
@@ -597,7 +607,7 @@ def run_all(base: Mapping[str, Scenario], quick: bool = False,
         raise ValueError(f"unknown experiment(s) {unknown}; allowed: {EXPERIMENTS}")
     plan = sizes or (QUICK if quick else FULL)
     started = time.perf_counter()
-    sets = mission_specs(base, plan, only)
+    sets = mission_specs({name: paper_solve(scn) for name, scn in base.items()}, plan, only)
     flown_raw = fly_all([s for specs in sets.values() for s in specs], workers, progress,
                         runner)
     specs_by_key = {s.key: s for specs in sets.values() for s in specs}
