@@ -130,9 +130,13 @@ class SubProblem:
             p_hat = self._fixed_wing_power(cons, v_prev)
         else:
             p_hat = self._rotary_power(cons, v_prev)
+        self.power_bound_expr = p_hat  # kept for tests: P_hat_k per slot
         cons += [p >= p_hat]
         if settings.power_mode != "signed":
             cons += [p >= 0]
+        if settings.power_mode == "abs" and airframe == "fixed-wing":
+            self.negative_power_bound_expr = self._negative_power_bound()
+            cons += [p >= self.negative_power_bound_expr]  # |F V| >= -F V too
 
         # reserve (18) as a recursion: e_k = e_{k-1} - delta (p_k - Ps_k), e_k >= -s_E
         z_prev = cp.hstack([np.zeros(1), Q[:-1, 2]])
@@ -198,6 +202,7 @@ class SubProblem:
                             axis=1)]
             u = A
             extra = cp.hstack([np.zeros(1), (af.c2_kg_m3_s4 / K_XI) * h])
+        self.epigraph = {"zeta": zeta, "gg": gg, "r": r, "u": u, "gamma1": gamma1}  # for tests
         cons += [cp.SOC(zeta + gg, cp.hstack([2 * u, cp.reshape(zeta - gg, (L, 1), order="C")]),
                         axis=1)]
         kin_next = (m / (2 * dt)) * cp.sum_squares(V, axis=1)  # m/(2 delta) |v_{k+1}|^2
@@ -207,6 +212,40 @@ class SubProblem:
                           + cp.sum(cp.multiply(self.lin_v, Vs), axis=1)])
         return (rest + extra + (af.c2_kg_m3_s4 / g**2) * gg + kin_next + lin_a
                 + self.pconst)
+
+    def _negative_power_bound(self) -> cp.Expression:
+        """A convex upper bound of -F V (for power_mode "abs", the paper's |F| V).
+
+        -F V = -c1 V^3 - c2 n^2/V - m g v_z - m a.v <= -c1 Gamma2(v) - m g v_z
+        - m/(2 delta) tangent(|v_{k+1}|^2) + m/(2 delta) |v_k|^2 + m delta/2 |a_k|^2
+        (the induced-drag term is dropped, being <= 0). Slot 0 is exact but for that term.
+        """
+        L, dt, m, g = self.L, self._dt, self._m, self._g
+        A, V = self.A, self.V
+        Vs = V[:-1]
+        P = cp.Parameter
+        self.neg_a0 = P(3, name="neg_a0")  # -m v0
+        self.neg_c = P(L, name="neg_c")  # constants
+        self.neg_G2 = P((L - 1, 3), name="neg_g2")  # -c1 grad of Gamma2 at v^(l)_k
+        self.neg_vn = P((L - 1, 3), name="neg_vn")  # -m/delta v^(l)_{k+1}
+        rest = (cp.sum(cp.multiply(self.neg_G2, Vs), axis=1) - m * g * Vs[:, 2]
+                + cp.sum(cp.multiply(self.neg_vn, V[1:]), axis=1)
+                + (m / (2 * dt)) * cp.sum_squares(Vs, axis=1)
+                + (m * dt / 2) * cp.sum_squares(A[1:], axis=1))
+        return cp.hstack([cp.reshape(self.neg_a0 @ A[0], (1,), order="C"), rest]) + self.neg_c
+
+    def _set_negative_power_bound(self, v0: np.ndarray, vr: np.ndarray) -> None:
+        L, dt, m, g = self.L, self._dt, self._m, self._g
+        c1 = self.vehicle.airframe.c1_kg_m
+        grad, const = cube_tangent(vr[1:L])  # (15b) at v^(l)_1..v^(l)_{L-1}
+        vn = vr[2:L + 1]
+        self.neg_a0.value = -m * v0
+        self.neg_G2.value = -c1 * grad
+        self.neg_vn.value = -(m / dt) * vn
+        neg_c = np.empty(L)
+        neg_c[0] = -c1 * float(np.linalg.norm(v0)) ** 3 - m * g * v0[2]
+        neg_c[1:] = -c1 * const + (m / (2 * dt)) * np.sum(vn * vn, axis=1)
+        self.neg_c.value = neg_c
 
     def _rotary_power(self, cons: list, v_prev) -> cp.Expression:
         """Rotary-wing power (20)+(21) with the SCA bound of the induced term."""
@@ -305,6 +344,8 @@ class SubProblem:
             pconst[0] = float(rotary_power_w(np.linalg.norm(v0[:2]), v0[2], rw, "signed"))
 
         self.pconst.value = pconst
+        if hasattr(self, "neg_c"):
+            self._set_negative_power_bound(lin.v0, vr)
 
     def prepare(self) -> None:
         """Compile the direct path now (cvxpy's one-off canonicalisation, ~0.2-1 s)

@@ -10,13 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planner.mission import run_mission
 from planner.mpc import MpcPlanner
-from planner.power import propulsion_power_w, surrogate_thrust_power_w
-from planner.problem import SolveOutput, SubProblem
+from planner.power import propulsion_power_w, surrogate_thrust_power_w, thrust_power_w
+from planner.problem import Linearisation, SolveOutput, SubProblem
+from planner.sca import rollout
 from planner.scenarios import Scenario
 from planner.settings import PlannerSettings, VehicleModel
 from planner.summary import summarize
@@ -109,6 +110,68 @@ def test_planned_surrogate_energy_bounds_the_exact_energy():
     tight = np.maximum(surrogate_thrust_power_w(plan.velocity_m_s[:-1], plan.accel_m_s2,
                                                 sc.vehicle.airframe), 0.0)
     assert np.all(tight >= exact - 1e-9)
+
+
+@pytest.mark.parametrize("mode", ["abs", "signed"])
+def test_program_energy_bounds_the_exact_energy_in_every_power_mode(mode):
+    sc, state, forecast = paper_case(25)
+    sc = replace(sc, planner=replace(sc.planner, power_mode=mode))
+    mpc = MpcPlanner(sc.planner, sc.vehicle, horizon=25)
+    assert mpc.sub.problem.is_dcp(dpp=True)
+    result = mpc.step(state, forecast, max_iter=8)
+    plan = result.plan
+    exact = propulsion_power_w(plan.velocity_m_s[:-1], plan.accel_m_s2, sc.vehicle.airframe,
+                               mode)
+    assert result.ok
+    assert result.energy_j >= float(np.sum(exact) * sc.planner.slot_s) - 1e-3
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000))
+def test_program_power_bounds_hold_per_slot_on_random_trajectories(seed):
+    """P_hat_k >= F V and the abs-mode bound >= -F V at every slot, for trajectories
+    away from the linearisation point (the soundness the energy constraint relies on)."""
+    rng = np.random.default_rng(seed)
+    L, dt = 8, 0.2
+    sc = Scenario()
+    sub = SubProblem(replace(sc.planner, horizon=L, power_mode="abs"), sc.vehicle)
+    af = sc.vehicle.airframe
+
+    def random_traj():
+        v0 = rng.uniform(6, 20) * np.array([1.0, 0.0, 0.0]) + rng.normal(0, 2, 3)
+        a = rng.normal(0, 1.5, (L, 3))
+        return rollout(np.array([0.0, 0.0, 150.0]), v0, a, dt)
+
+    ref, act = random_traj(), random_traj()
+    act = rollout(ref.position_m[0], ref.velocity_m_s[0], act.accel_m_s2, dt)  # same v0
+    lin = Linearisation(q0=ref.position_m[0], v0=ref.velocity_m_s[0],
+                        battery_above_reserve_j=1000.0, target_m=ref.position_m[1:] + 5.0,
+                        margin_m=np.zeros(L), ref_position_m=ref.position_m,
+                        ref_velocity_m_s=ref.velocity_m_s, ref_accel_m_s2=ref.accel_m_s2,
+                        solar_slope_w_m=0.0, solar_intercept_w=0.0)
+    sub.set_linearisation(lin)
+    sub.A.value, sub.V.value = act.accel_m_s2, act.velocity_m_s[1:]
+    sub.Q.value = act.position_m[1:] - act.position_m[0]
+    # the epigraph variables at their best feasible values for this trajectory
+    epi = sub.epigraph
+    gamma1 = epi["gamma1"].value
+    zeta = np.concatenate([[np.linalg.norm(lin.v0)], gamma1[:-1]])
+    assume(np.all(zeta >= af.v_min_m_s))  # else outside the subproblem's feasible set
+    epi["zeta"].value = zeta
+    epi["r"].value = np.linalg.norm(act.velocity_m_s[1:-1], axis=1)
+    epi["gg"].value = np.sum(epi["u"].value ** 2, axis=1) / zeta
+    signed = thrust_power_w(act.velocity_m_s[:-1], act.accel_m_s2, af)
+    assert np.all(sub.power_bound_expr.value >= signed - 1e-6)
+    assert np.all(sub.negative_power_bound_expr.value >= -signed - 1e-6)
+    # and P_hat is tight at the linearisation point (checks the telescoped bookkeeping)
+    sub.A.value, sub.V.value = ref.accel_m_s2, ref.velocity_m_s[1:]
+    zeta = np.concatenate([[np.linalg.norm(lin.v0)], epi["gamma1"].value[:-1]])
+    epi["zeta"].value = zeta
+    epi["r"].value = np.linalg.norm(ref.velocity_m_s[1:-1], axis=1)
+    epi["gg"].value = np.sum(epi["u"].value ** 2, axis=1) / zeta
+    np.testing.assert_allclose(sub.power_bound_expr.value,
+                               thrust_power_w(ref.velocity_m_s[:-1], ref.accel_m_s2, af),
+                               atol=1e-6)
 
 
 def test_fallback_is_the_shifted_plan_and_never_nan(monkeypatch):
