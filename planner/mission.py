@@ -90,9 +90,8 @@ def run_mission(scenario: Scenario, scheme: str = "proposed",
                              horizon=K, mu=mu)
         t_ahead = dt * np.arange(1, K + 1)
         forecast = TargetForecast(t_ahead, trajectory.position_m(t_ahead), np.zeros(K))
-        result = planner.step(MonitorState(0.0, q, v, e0), forecast,
-                              max_iter=max_iter if max_iter is not None else 3 * st.sca_max_iter,
-                              tol=tol)
+        # one plan for the whole mission: a cold start, which MpcPlanner converges
+        result = planner.step(MonitorState(0.0, q, v, e0), forecast, max_iter=max_iter, tol=tol)
         results.append(result)
         accel = clip_accel(result.plan.accel_m_s2, planner.sca.a_max)
         if progress:
@@ -131,10 +130,15 @@ def run_mission(scenario: Scenario, scheme: str = "proposed",
     net = np.concatenate([[0.0], np.cumsum((harvest_w - power_w) * dt)])
     spent = np.concatenate([[0.0], np.cumsum(-power_w * dt)])
     t_s = dt * np.arange(K + 1)
+    battery_j = e0 + net
+    if np.any(battery_j < 0):
+        k = int(np.argmax(battery_j < 0))
+        notes.append(f"battery EMPTY at t = {t_s[k]:.1f} s (the planner-only mission flies "
+                     f"on regardless; a real aircraft would have lost propulsion)")
     return MissionLog(
         slot_s=dt, t_s=t_s, position_m=executed.position_m, velocity_m_s=executed.velocity_m_s,
         accel_m_s2=np.vstack([accel, np.zeros((1, 3))]), target_m=trajectory.position_m(t_s),
-        battery_j=e0 + net, battery_no_harvest_j=e0 + spent, power_w=power_w,
+        battery_j=battery_j, battery_no_harvest_j=e0 + spent, power_w=power_w,
         harvest_w=harvest_w, results=results, notes=notes)
 
 
