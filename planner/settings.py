@@ -189,8 +189,10 @@ class PlannerSettings:
             raise SettingsError(f"{s}.load_factor_bound must be one of {LOAD_FACTOR_BOUNDS}")
         if self.margin_sigmas < 0 or self.margin_max_m < 0:
             raise SettingsError(f"{s}.margin_sigmas and {s}.margin_max_m must be >= 0")
+        if self.time_budget_s == 0:  # TOML has no null: 0 means "no deadline"
+            object.__setattr__(self, "time_budget_s", None)
         if self.time_budget_s is not None and not self.time_budget_s > 0:
-            raise SettingsError(f"{s}.time_budget_s must be > 0 or absent")
+            raise SettingsError(f"{s}.time_budget_s must be > 0 (seconds) or 0 (no deadline)")
 
 
 @dataclass(frozen=True)

@@ -122,7 +122,7 @@ def _first_time_at_or_below(t_s: np.ndarray, energy_j: np.ndarray, level_j: floa
 
 def summarize(log: MissionLog, scenario: Scenario, airframe: str = "fixed-wing",
               mu: tuple[float, float] | None = None) -> dict[str, Any]:
-    """Summary of a mission as plain JSON-ready values (keys documented in docs/scenarios.md).
+    """Summary of a mission as plain JSON-ready values (keys documented in README.md).
 
     ``mu`` are the disguise weights to score with (default: the scenario's); pass the
     same weights for every scheme to compare them (the No-Disguise scheme is scored
