@@ -13,6 +13,7 @@ from matplotlib.figure import Figure
 
 from planner import plots
 from planner.power import battery_trace_j, propulsion_power_w, solar_power_w
+from planner.sca import rollout
 from planner.scenarios import Scenario
 from planner.settings import BatterySettings, VehicleModel
 from planner.summary import TRAJECTORY_COLUMNS, per_slot, summarize, trajectory_rows
@@ -25,14 +26,8 @@ DT = 0.2
 
 
 def _fly(accels: np.ndarray, q0, v0) -> tuple[np.ndarray, np.ndarray]:
-    k = accels.shape[0]
-    q = np.zeros((k + 1, 3))
-    v = np.zeros((k + 1, 3))
-    q[0], v[0] = q0, v0
-    for i in range(k):
-        q[i + 1] = q[i] + v[i] * DT + 0.5 * accels[i] * DT**2
-        v[i + 1] = v[i] + accels[i] * DT
-    return q, v
+    plan = rollout(np.asarray(q0, dtype=float), np.asarray(v0, dtype=float), accels, DT)
+    return plan.position_m, plan.velocity_m_s
 
 
 def _result(i: int, status=PlanStatus.CONVERGED, slack_d=0.0, slack_e=0.0) -> PlanResult:
