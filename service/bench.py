@@ -142,6 +142,46 @@ def bench_horizon(scenario: Scenario, horizon: int, slots: int, reference: bool,
     return entry
 
 
+def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int) -> dict[str, Any]:
+    """The quality gate restated per slot: at every ``every``-th slot of the real-time
+    closed loop, the real-time plan's SCA objective against the plan converged (tol
+    REFERENCE_TOL) from the same state, forecast and warm start."""
+    from planner.mpc import MpcPlanner
+    from planner.power import propulsion_power_w, solar_power_w
+    from planner.predictor import TargetForecaster
+    from planner.sca import clip_accel
+    from planner.targets import TargetTrajectory
+    from planner.types import MonitorState
+
+    st, dt = scenario.planner, scenario.planner.slot_s
+    planner = MpcPlanner(st, scenario.vehicle, horizon=horizon)
+    forecaster = TargetForecaster(scenario.forecast,
+                                  TargetTrajectory(scenario.target, scenario.duration_s + 60),
+                                  scenario.seed)
+    s = scenario.start
+    q = np.array([s.x_m, s.y_m, s.z_m])
+    v = np.array([s.vx_m_s, s.vy_m_s, s.vz_m_s])
+    e = scenario.vehicle.battery.capacity_j
+    gaps = []
+    for k in range(slots):
+        state = MonitorState(k * dt, q, v, e)
+        forecast = forecaster.forecast(k * dt, dt, horizon)
+        init = planner.warm_start()
+        result = planner.step(state, forecast)
+        if k > 0 and k % every == 0 and result.ok:
+            converged = planner.sca.solve(state, forecast, init, max_iter=REFERENCE_MAX_ITER,
+                                          tol=REFERENCE_TOL)
+            gaps.append(_gap(result.objective_j, converged.objective_j))
+        a = clip_accel(result.plan.accel_m_s2[0], planner.sca.a_max)
+        power = float(propulsion_power_w(v, a, scenario.vehicle.airframe, st.power_mode))
+        e += (float(solar_power_w(q[2], scenario.vehicle.solar)) - power) * dt
+        q, v = q + v * dt + 0.5 * a * dt**2, v + a * dt
+    g = np.array(gaps) if gaps else np.zeros(1)
+    return {"horizon": horizon, "every": every, "samples": len(gaps),
+            "objective_gap": {"median": float(np.median(g)), "p95": float(np.percentile(g, 95)),
+                              "max": float(np.max(g))}}
+
+
 def scaling_exponent(entries: list[dict[str, Any]]) -> float | None:
     """Least-squares slope of log(per-iteration time) against log(L)."""
     pts = [(e["horizon"], e["per_iteration_ms"]) for e in entries if e["per_iteration_ms"] > 0]
@@ -274,6 +314,16 @@ def run(args) -> int:
         if args.json:  # after every horizon, so that a long run can be inspected
             _write(args.json, report)
     report["scaling_exponent"] = scaling_exponent(report["horizons"])
+    every = getattr(args, "per_slot", None)
+    if every:
+        report["per_slot"] = [per_slot_gaps(rt, h, args.slots or min(scenario.slots, 150),
+                                            every)
+                              for h in args.horizons]
+        for row in report["per_slot"]:
+            gap = row["objective_gap"]
+            print(f"per slot, L = {row['horizon']}: real-time plan objective vs the plan "
+                  f"converged from the same state, {row['samples']} slots: median "
+                  f"{gap['median']:+.1%}, p95 {gap['p95']:+.1%}, max {gap['max']:+.1%}")
     soak_slots = getattr(args, "soak", None)
     if soak_slots:
         report["soak"] = soak(rt, getattr(args, "soak_horizon", 100), soak_slots)

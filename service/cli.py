@@ -64,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--time-budget", type=float, default=None,
                        help="per-slot SCA budget, s (default: PlannerSettings.time_budget_s)")
     bench.add_argument("--no-budget", action="store_true", help="run without a time budget")
+    bench.add_argument("--per-slot", type=int, default=None, metavar="EVERY",
+                       help="also compare, every EVERY slots, the real-time plan with the "
+                            "plan converged from the same state (the gate per slot)")
     bench.add_argument("--soak", type=int, default=None, metavar="SLOTS",
                        help="also fly a SLOTS-long mission and sample RSS (3000 = 10 min)")
     bench.add_argument("--soak-horizon", type=int, default=100)

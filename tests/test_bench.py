@@ -81,3 +81,15 @@ def test_soak_memory_does_not_grow(tmp_path):
     soak = report["soak"]
     assert soak["slots"] == 3000
     assert abs(soak["rss_growth_mb"]) < 5.0  # measured: +0.0 MB (docs/bench.md)
+
+
+def test_per_slot_gap_is_never_negative():
+    """From the same state and warm start, SCA run to convergence can only improve on
+    its first iterate (the objective never increases), so the per-slot gap is >= 0."""
+    from service.scenario_files import load_scenario
+
+    scenario = bench.realtime_scenario(load_scenario("paper-linear"), None, None, None, True)
+    row = bench.per_slot_gaps(scenario, horizon=10, slots=7, every=2)
+    assert row["samples"] == 3
+    assert row["objective_gap"]["median"] >= -1e-6
+    assert row["objective_gap"]["max"] >= row["objective_gap"]["median"]
