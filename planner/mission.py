@@ -9,7 +9,8 @@ exact model, whatever approximations the planner used.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -100,23 +101,13 @@ def run_mission(scenario: Scenario, scheme: str = "proposed",
         L = int(horizon or st.horizon)
         planner = MpcPlanner(st, scenario.vehicle, airframe=airframe, rotary=scenario.rotary,
                              horizon=L, mu=mu)
-        forecaster = TargetForecaster(scenario.forecast, trajectory, seed)
         accel = np.zeros((K, 3))
-        qk, vk, ek = q.copy(), v.copy(), e0
-        for k in range(K):
-            t = k * dt
-            forecast = forecaster.forecast(t, dt, L)
-            result = planner.step(MonitorState(t, qk, vk, ek), forecast,
-                                  max_iter=max_iter, tol=tol)
-            results.append(result)
-            a = clip_accel(result.plan.accel_m_s2[0], planner.sca.a_max)
-            accel[k] = a
-            power = _exact_power(vk[None], a[None], scenario, airframe)[0]
-            ek += (float(solar_power_w(qk[2], scenario.vehicle.solar)) - power) * dt
-            qk = qk + vk * dt + 0.5 * a * dt**2
-            vk = vk + a * dt
+        for step in closed_loop(scenario, planner, K, seed=seed, airframe=airframe,
+                                max_iter=max_iter, tol=tol, trajectory=trajectory):
+            results.append(step.result)
+            accel[step.k] = step.accel_m_s2
             if progress:
-                progress(k + 1, K)
+                progress(step.k + 1, K)
 
     needing = [k for k, r in enumerate(results) if r.slack_energy_j > 1e-3]
     if needing:
@@ -140,6 +131,56 @@ def run_mission(scenario: Scenario, scheme: str = "proposed",
         accel_m_s2=np.vstack([accel, np.zeros((1, 3))]), target_m=trajectory.position_m(t_s),
         battery_j=battery_j, battery_no_harvest_j=e0 + spent, power_w=power_w,
         harvest_w=harvest_w, results=results, notes=notes)
+
+
+@dataclass(frozen=True)
+class SlotStep:
+    """One slot of a closed loop: what the planner saw, started from and returned."""
+
+    k: int
+    state: MonitorState
+    forecast: TargetForecast
+    warm_start: np.ndarray  # the initial guess the planner's SCA started from
+    result: PlanResult
+    accel_m_s2: np.ndarray  # the acceleration flown in the slot
+
+
+def closed_loop(scenario: Scenario, planner: MpcPlanner, slots: int, seed: int | None = None,
+                airframe: str = "fixed-wing", max_iter: int | None = None,
+                tol: float | None = None, trajectory: TargetTrajectory | None = None
+                ) -> Iterator[SlotStep]:
+    """Algorithm 1 slot by slot on the exact world, keeping nothing: forecast, plan,
+    fly the first acceleration (``advance``). Callers keep what they need."""
+    dt = scenario.planner.slot_s
+    if trajectory is None:
+        trajectory = TargetTrajectory(scenario.target,
+                                      max(scenario.duration_s, slots * dt) + 60.0)
+    forecaster = TargetForecaster(scenario.forecast, trajectory,
+                                  scenario.seed if seed is None else seed)
+    start = scenario.start
+    q = np.array([start.x_m, start.y_m, start.z_m], dtype=float)
+    v = np.array([start.vx_m_s, start.vy_m_s, start.vz_m_s], dtype=float)
+    battery = scenario.vehicle.battery
+    e = battery.capacity_j if start.battery_j is None else float(start.battery_j)
+    for k in range(slots):
+        state = MonitorState(k * dt, q, v, e)
+        forecast = forecaster.forecast(k * dt, dt, planner.horizon)
+        init = planner.warm_start()
+        result = planner.step(state, forecast, max_iter=max_iter, tol=tol)
+        accel = clip_accel(result.plan.accel_m_s2[0], planner.sca.a_max)
+        yield SlotStep(k, state, forecast, init, result, accel)
+        q, v, e = advance(q, v, e, accel, scenario, airframe)
+
+
+def advance(q: np.ndarray, v: np.ndarray, battery_j: float, accel: np.ndarray,
+            scenario: Scenario, airframe: str = "fixed-wing"
+            ) -> tuple[np.ndarray, np.ndarray, float]:
+    """One slot of the exact world: dynamics (1a)-(1b) under ``accel`` and the battery
+    booked with the exact power and harvest at the slot's start state."""
+    dt = scenario.planner.slot_s
+    power = float(_exact_power(v[None], accel[None], scenario, airframe)[0])
+    battery_j += (float(solar_power_w(q[2], scenario.vehicle.solar)) - power) * dt
+    return q + v * dt + 0.5 * accel * dt**2, v + accel * dt, battery_j
 
 
 def _exact_power(v: np.ndarray, a: np.ndarray, scenario: Scenario, airframe: str) -> np.ndarray:

@@ -108,7 +108,6 @@ class SubProblem:
         self.Fh = P((L, 2), name="fh")
         self.Fz = P(L, name="fz")
         self.obj_const = P(name="obj_const")
-        self.lin_a = P((L, 3), name="lin_a")
         self.pconst = P(L, name="pconst")
 
         cons: list[cp.Constraint] = []
@@ -175,6 +174,7 @@ class SubProblem:
         self.U = P((L, 3), name="u")  # unit vectors of v^(l)_1..v^(l)_L
         self.s0 = P(nonneg=True, name="s0")  # |v0|
         self.lin_v = P((L - 1, 3), name="lin_v")  # -m/delta v^(l)_k, k = 1..L-1
+        self.lin_a = P((L, 3), name="lin_a")  # -m delta a^(l)_k
         gamma1 = cp.sum(cp.multiply(self.U, V), axis=1)  # (15a) at v_1..v_L
         zeta = cp.Variable(L, name="zeta")  # (14c) slack, slots 0..L-1
         gg = cp.Variable(L, name="gg")  # >= |u_k|^2 / zeta_k (induced-drag term)
@@ -273,7 +273,6 @@ class SubProblem:
 
     # ---- numbers --------------------------------------------------------------------
     def set_linearisation(self, lin: Linearisation) -> None:
-
         st, af = self.settings, self.vehicle.airframe
         L, dt, m, g = self.L, self._dt, self._m, self._g
         mu1, mu2 = self.mu
@@ -301,16 +300,15 @@ class SubProblem:
         self.Fh.value = 2 * mu1 * ch
         self.Fz.value = 2 * mu2 * dz
         f_const = np.sum(mu1 * np.sum(ch * ch, axis=1) - 2 * mu1 * np.sum(ch * qr[1:, :2], axis=1)
-                         + mu2 * dz**2 - 2 * mu2 * dz * dz)
+                         - mu2 * dz**2)
         obj_const = -dt * f_const
         if hasattr(self, "lin_vL"):
             self.lin_vL.value = -m * vr[L]
             obj_const += 0.5 * m * float(vr[L] @ vr[L])
         self.obj_const.value = obj_const
-        # -m delta/2 |a|^2 tangent
-        self.lin_a.value = -m * dt * ar
-        pconst = 0.5 * m * dt * np.sum(ar * ar, axis=1)
         if self.airframe == "fixed-wing":
+            self.lin_a.value = -m * dt * ar  # tangent of -m delta/2 |a|^2
+            pconst = 0.5 * m * dt * np.sum(ar * ar, axis=1)
             self.U.value = norm_tangent(vr[1:])[0]  # (15a)
             v0 = lin.v0
             s0 = max(float(np.linalg.norm(v0)), 1e-6)
@@ -337,9 +335,7 @@ class SubProblem:
             self.y_ref.value = y_ref
             self.vh_ref.value = 2 * vh / v0r**2
             self.y_const.value = -y_ref**2 - vh2 / v0r**2
-            # rotary m a.v does not appear in (20)-(21); undo the fixed-wing a-term
-            self.lin_a.value = np.zeros((L, 3))
-            pconst = np.zeros(L)
+            pconst = np.zeros(L)  # (20)-(21) have no m a.v term
             v0 = lin.v0
             pconst[0] = float(rotary_power_w(np.linalg.norm(v0[:2]), v0[2], rw, "signed"))
 

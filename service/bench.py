@@ -21,16 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from planner.mission import run_mission
+from planner.mission import closed_loop, run_mission
 from planner.mpc import MpcPlanner
-from planner.power import propulsion_power_w, solar_power_w
-from planner.predictor import TargetForecaster
-from planner.sca import clip_accel
 from planner.scenarios import Scenario
 from planner.settings import PlannerSettings
 from planner.summary import summarize
-from planner.targets import TargetTrajectory
-from planner.types import MissionLog, MonitorState, PlanStatus
+from planner.types import MissionLog, PlanStatus
 from service.scenario_files import load_scenario
 
 SCHEMA_VERSION = 1
@@ -146,36 +142,13 @@ def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int) -> d
     """The quality gate restated per slot: at every ``every``-th slot of the real-time
     closed loop, the real-time plan's SCA objective against the plan converged (tol
     REFERENCE_TOL) from the same state, forecast and warm start."""
-    from planner.mpc import MpcPlanner
-    from planner.power import propulsion_power_w, solar_power_w
-    from planner.predictor import TargetForecaster
-    from planner.sca import clip_accel
-    from planner.targets import TargetTrajectory
-    from planner.types import MonitorState
-
-    st, dt = scenario.planner, scenario.planner.slot_s
-    planner = MpcPlanner(st, scenario.vehicle, horizon=horizon)
-    forecaster = TargetForecaster(scenario.forecast,
-                                  TargetTrajectory(scenario.target, scenario.duration_s + 60),
-                                  scenario.seed)
-    s = scenario.start
-    q = np.array([s.x_m, s.y_m, s.z_m])
-    v = np.array([s.vx_m_s, s.vy_m_s, s.vz_m_s])
-    e = scenario.vehicle.battery.capacity_j
+    planner = MpcPlanner(scenario.planner, scenario.vehicle, horizon=horizon)
     gaps = []
-    for k in range(slots):
-        state = MonitorState(k * dt, q, v, e)
-        forecast = forecaster.forecast(k * dt, dt, horizon)
-        init = planner.warm_start()
-        result = planner.step(state, forecast)
-        if k > 0 and k % every == 0 and result.ok:
-            converged = planner.sca.solve(state, forecast, init, max_iter=REFERENCE_MAX_ITER,
-                                          tol=REFERENCE_TOL)
-            gaps.append(_gap(result.objective_j, converged.objective_j))
-        a = clip_accel(result.plan.accel_m_s2[0], planner.sca.a_max)
-        power = float(propulsion_power_w(v, a, scenario.vehicle.airframe, st.power_mode))
-        e += (float(solar_power_w(q[2], scenario.vehicle.solar)) - power) * dt
-        q, v = q + v * dt + 0.5 * a * dt**2, v + a * dt
+    for step in closed_loop(scenario, planner, slots):
+        if step.k > 0 and step.k % every == 0 and step.result.ok:
+            converged = planner.sca.solve(step.state, step.forecast, step.warm_start,
+                                          max_iter=REFERENCE_MAX_ITER, tol=REFERENCE_TOL)
+            gaps.append(_gap(step.result.objective_j, converged.objective_j))
     g = np.array(gaps) if gaps else np.zeros(1)
     return {"horizon": horizon, "every": every, "samples": len(gaps),
             "objective_gap": {"median": float(np.median(g)), "p95": float(np.percentile(g, 95)),
@@ -196,34 +169,18 @@ def soak(scenario: Scenario, horizon: int, slots: int) -> dict[str, Any]:
     """A long closed loop (default 3,000 slots = 10 min of flight) that keeps no log,
     so RSS reflects the planner alone: forecast, plan, fly the first acceleration on
     the exact dynamics, book the battery. RSS is sampled every 100 slots."""
-    st = scenario.planner
-    dt = st.slot_s
-    trajectory = TargetTrajectory(scenario.target, max(scenario.duration_s, slots * dt) + 60.0)
-    forecaster = TargetForecaster(scenario.forecast, trajectory, scenario.seed)
-    planner = MpcPlanner(st, scenario.vehicle, horizon=horizon)
-    start = scenario.start
-    q = np.array([start.x_m, start.y_m, start.z_m], dtype=float)
-    v = np.array([start.vx_m_s, start.vy_m_s, start.vz_m_s], dtype=float)
-    battery = scenario.vehicle.battery
-    e = battery.capacity_j if start.battery_j is None else float(start.battery_j)
+    planner = MpcPlanner(scenario.planner, scenario.vehicle, horizon=horizon)
     latency = np.empty(slots)
     statuses = dict.fromkeys((s.value for s in PlanStatus), 0)
     samples: list[list[float]] = []
     reasons: dict[str, int] = {}
     t0 = time.perf_counter()
-    for k in range(slots):
-        forecast = forecaster.forecast(k * dt, dt, horizon)
-        result = planner.step(MonitorState(k * dt, q, v, e), forecast)
+    for step in closed_loop(scenario, planner, slots):
+        k, result = step.k, step.result
         latency[k] = result.solve_time_s
         statuses[result.status.value] += 1
         if result.message:
             reasons[result.message] = reasons.get(result.message, 0) + 1
-        a = clip_accel(result.plan.accel_m_s2[0], planner.sca.a_max)
-        power = float(propulsion_power_w(v[None], a[None], scenario.vehicle.airframe,
-                                         st.power_mode)[0])
-        e += (float(solar_power_w(q[2], scenario.vehicle.solar)) - power) * dt
-        q = q + v * dt + 0.5 * a * dt**2
-        v = v + a * dt
         if (k + 1) % 100 == 0 or k + 1 == slots:
             samples.append([k + 1, current_rss_mb()])
     wall = time.perf_counter() - t0

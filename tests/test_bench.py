@@ -92,4 +92,3 @@ def test_per_slot_gap_is_never_negative():
     row = bench.per_slot_gaps(scenario, horizon=10, slots=7, every=2)
     assert row["samples"] == 3
     assert row["objective_gap"]["median"] >= -1e-6
-    assert row["objective_gap"]["max"] >= row["objective_gap"]["median"]
