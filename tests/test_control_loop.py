@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
+
+import numpy as np
 
 from planner.settings import PlannerSettings
 from service.daemon.config import DaemonConfig, EngagementConfig
-from service.daemon.control_loop import ControlLoop, planning_settings
+from service.daemon.control_loop import ControlLoop, LatencyHistogram, planning_settings
 from service.daemon.engagement import Decision, State
 
 
@@ -39,3 +42,18 @@ def test_the_planned_band_is_tightened_but_never_inverted() -> None:
     narrow = planning_settings(PlannerSettings(d_min_m=3.0, d_max_m=8.0), 5.0)
     assert 3.0 < narrow.d_min_m < narrow.d_max_m < 8.0
     assert planning_settings(st, 0.0) == st
+
+
+def test_latency_histogram_quantiles_match_the_samples_in_bounded_memory():
+    rng = np.random.default_rng(3)
+    samples = np.concatenate([rng.gamma(4.0, 10.0, 50_000), [7000.0, 0.0]])
+    h = LatencyHistogram()
+    for ms in samples:
+        h.add(float(ms))
+    h.add(math.nan)  # not counted
+    assert h.n == samples.size and len(h.counts) == LatencyHistogram.BINS + 1
+    for q in (0.5, 0.95, 0.99):
+        exact = float(np.quantile(samples, q, method="inverted_cdf"))
+        assert exact <= h.quantile(q) <= exact + LatencyHistogram.BIN_MS
+    assert h.max_ms == 7000.0 and h.quantile(1.0) == 7000.0
+    assert LatencyHistogram().quantile(0.5) is None

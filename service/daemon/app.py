@@ -66,7 +66,7 @@ def _signing_key(path: str) -> bytes | None:
 
 def summary(loop: ControlLoop, zen: ZenohIO, mav: MavlinkIO) -> dict[str, Any]:
     st = loop.stats
-    lat = sorted(st.latencies_ms)
+    lat = st.latency_ms
     return {
         "slots": st.slots, "deadline_misses": st.deadline_misses,
         "setpoints_sent": st.setpoints_sent, "commands_refused": st.commands_refused,
@@ -75,9 +75,8 @@ def summary(loop: ControlLoop, zen: ZenohIO, mav: MavlinkIO) -> dict[str, Any]:
         "states": {k: round(v, 3) for k, v in st.state_s.items()},
         "transitions": [{"t_s": t, "from": a, "to": b, "why": w}
                         for t, a, b, w in loop.machine.transitions],
-        "plan_latency_ms": {"median": lat[len(lat) // 2] if lat else None,
-                            "p95": lat[int(0.95 * (len(lat) - 1))] if lat else None,
-                            "max": lat[-1] if lat else None},
+        "plan_latency_ms": {"median": lat.quantile(0.5), "p95": lat.quantile(0.95),
+                            "max": lat.max_ms if lat.n else None},
         "tracks_received": zen.tracks_received, "tracks_rejected": zen.tracks_rejected(),
         "limits": limits_summary(loop.envelope) if loop.envelope is not None else None,
         "flavor": loop.flavor, "strategy": loop.adapter.name if loop.adapter else None,

@@ -60,6 +60,40 @@ def unix_monotonic() -> Callable[[], float]:
     return lambda: time.monotonic() + offset
 
 
+class LatencyHistogram:
+    """Per-slot planning latencies in bounded memory for a flight of any length:
+    0.5 ms bins up to 5 s (10,000 counters) and an exact maximum; quantiles come back as
+    the upper edge of their bin (so at most 0.5 ms high)."""
+
+    BIN_MS = 0.5
+    BINS = 10_000
+
+    def __init__(self) -> None:
+        self.counts = [0] * (self.BINS + 1)  # the last bin: 5 s and beyond
+        self.n = 0
+        self.max_ms = math.nan
+
+    def add(self, ms: float) -> None:
+        if not math.isfinite(ms) or ms < 0.0:
+            return
+        self.counts[min(int(ms / self.BIN_MS), self.BINS)] += 1
+        self.n += 1
+        self.max_ms = ms if not self.max_ms >= ms else self.max_ms
+
+    def quantile(self, q: float) -> float | None:
+        """The q-quantile (nearest rank), None before the first sample."""
+        if self.n == 0:
+            return None
+        rank = max(1, math.ceil(q * self.n))
+        seen = 0
+        for i, c in enumerate(self.counts):
+            seen += c
+            if seen >= rank:
+                return self.max_ms if i == self.BINS else min((i + 1) * self.BIN_MS,
+                                                               self.max_ms)
+        return self.max_ms
+
+
 @dataclass
 class LoopStats:
     slots: int = 0
@@ -74,7 +108,7 @@ class LoopStats:
     state_s: Counter = field(default_factory=Counter)
     engaged_s: float = 0.0
     last_latency_ms: float = math.nan
-    latencies_ms: list[float] = field(default_factory=list)
+    latency_ms: LatencyHistogram = field(default_factory=LatencyHistogram)
 
 
 class ControlLoop:
@@ -309,7 +343,7 @@ class ControlLoop:
             return
         latency_ms = (now - self._submitted_s) * 1e3
         self.stats.last_latency_ms = reply.compute_s * 1e3
-        self.stats.latencies_ms.append(reply.compute_s * 1e3)
+        self.stats.latency_ms.add(reply.compute_s * 1e3)
         res = reply.result
         if res is None:
             log.warning("plan failed: %s", reply.error)
