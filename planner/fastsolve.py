@@ -143,9 +143,14 @@ class DirectSolver:
             start = prog.var_id_to_col[renamed.get(var.id, var.id)]
             return slice(start, start + var.size)
 
+        self._col = cols  # for value()
         self._cols_a, self._cols_p = cols(sub.A), cols(sub.p)
         self._cols_sd, self._cols_se = cols(sub.s_d), cols(sub.s_e)
         self._built = True
+
+    def value(self, var: cp.Variable) -> np.ndarray:
+        """``var``'s value in the last successful solve (its shape, like cvxpy's)."""
+        return self.last_x[self._col(var)].reshape(var.shape, order="F")
 
     # ---- per solve ------------------------------------------------------------------
     def _clarabel(self, c: np.ndarray, a_vals: np.ndarray, b: np.ndarray,
@@ -204,6 +209,7 @@ class DirectSolver:
             self.modelling_time_s = time.perf_counter() - t0 - self.solver_time_s
             return SolveOutput(False, status, None, np.nan, np.nan, 0.0, 0.0,
                                time.perf_counter() - t0, self.solver_time_s, detail)
+        self.last_x = x
         L = self.sub.L
         accel = x[self._cols_a].reshape((L, 3), order="F")
         objective = float(c @ x + d)

@@ -94,6 +94,8 @@ class MpcPlanner:
     def reset(self) -> None:
         self._previous = None
         self._previous_plan = None
+        if self.sub.branches is not None:
+            self.sub.branches.reset()
         if self.nlp is not None:
             self.nlp.reset()
 

@@ -36,6 +36,7 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
+from planner.contingency import Branches
 from planner.power import projection_lambda, rotary_power_w
 from planner.reachable import trail_band
 from planner.settings import PlannerSettings, RobustBand, RotaryWingSettings, VehicleModel
@@ -110,6 +111,9 @@ class SubProblem:
         cons += [cp.norm(Q - self.B, 2, axis=1) <= self.dmax + s_d,
                  cp.sum(cp.multiply(self.Nrm, Q), axis=1) - self.nb >= self.dmin - s_d,
                  Q[:, 2] >= self.zmin, Q[:, 2] <= self.zmax]
+        self.branches = None  # robust_band = "contingency": planner/contingency.py
+        if settings.robust_band is RobustBand.CONTINGENCY:
+            self.branches = Branches(self, cons, a_max, v_max)
 
         if airframe == "fixed-wing":
             p_hat = self._fixed_wing_power(cons, v_prev)
@@ -137,6 +141,9 @@ class SubProblem:
         self.objective_expr = (self.energy_expr - dt * f_lin + self.obj_const
                                + settings.slack_penalty_dist_per_m * cp.sum(s_d)
                                + settings.slack_penalty_energy_per_j * K_E * s_e)
+        if self.branches is not None:
+            self.objective_expr = (self.objective_expr
+                                   + settings.slack_penalty_dist_per_m * self.branches.slack_sum)
         if settings.terminal_kinetic_credit and airframe == "fixed-wing":
             # Kinetic energy left at the horizon's end is stored energy, not spent
             # energy: credit m/2 |v_L|^2 (concave, so its tangent: an upper bound).
@@ -285,6 +292,8 @@ class SubProblem:
                 # inside the disc every point is in the band: no lower edge about it
                 self.dmax.value = np.where(active, radius - EDGE, self.dmax.value)
                 self.dmin.value = np.where(active, -1.0, self.dmin.value)
+        if self.branches is not None:
+            self.branches.set(q0, lin.v0, lin.target_m, lin.ref_position_m, vr)
         self.zmin.value = st.z_min_m + EDGE - q0[2]
         self.zmax.value = st.z_max_m - q0[2]
         self.sol_slope.value = lin.solar_slope_w_m
@@ -366,8 +375,14 @@ class SubProblem:
                 from planner.fastsolve import DirectSolver
 
                 self._direct = DirectSolver(self, self.clarabel_options)
-            return self._direct.solve(lin, time_limit_s)
-        return self.solve_cvxpy(lin)
+            out = self._direct.solve(lin, time_limit_s)
+            if out.ok and self.branches is not None:
+                self.branches.store([self._direct.value(br.A) for br in self.branches.branches])
+            return out
+        out = self.solve_cvxpy(lin)
+        if out.ok and self.branches is not None:
+            self.branches.store([br.A.value for br in self.branches.branches])
+        return out
 
     def solve_cvxpy(self, lin: Linearisation) -> SolveOutput:
         """The reference path: cvxpy's per-solve chain and Clarabel with default

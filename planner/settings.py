@@ -109,11 +109,14 @@ class RobustBand(enum.StrEnum):
     """How the distance band guards against a target that manoeuvres (planner/reachable.py,
     docs/manoeuvres.md): ``off`` = the band about the mean forecast (the paper's; the
     default), ``reach`` = tightened near the horizon's start by the target's reachable
-    set, ``trail`` = held behind the target near the horizon's start."""
+    set, ``trail`` = held behind the target near the horizon's start, ``contingency`` =
+    branch plans for the target turning, reversing or stopping now
+    (planner/contingency.py), each of robust_lead_s, that must keep the band."""
 
     OFF = "off"
     REACH = "reach"
     TRAIL = "trail"
+    CONTINGENCY = "contingency"
 
 
 AIRFRAMES = tuple(a.value for a in Airframe)

@@ -5,7 +5,9 @@ model, the true target) for each scenario, forecast and robust band, one at a ti
 
 Columns: scenario, forecast kind, robust band, in-band share of the slots (3-D distance
 to the true target inside [d_min, d_max]), worst distance (and as a multiple of d_max),
-closest distance, energy (sum max(0, F V) dt, J), disguise (sum f_t, m^2).
+closest distance, energy (sum max(0, F V) dt, J), disguise (sum f_t, m^2), the 95th
+percentile of the planning time per slot and the slots whose plan fell back (the
+time budget spent before a first iterate, or a failed solve).
 ``shadowwing plan --scenario NAME --out DIR`` flies one built-in with its own settings;
 ``band_figures`` gives the same columns from its trajectory.
 """
@@ -13,16 +15,21 @@ closest distance, energy (sum max(0, F V) dt, J), disguise (sum f_t, m^2).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import functools
 import json
 import sys
 import time
 
 import numpy as np
 
+from planner import mission
 from planner.mission import run_mission
+from planner.predictor import FilterTuning, TargetForecaster
 from planner.scenarios import Scenario
 from planner.summary import summarize
+from planner.types import PlanStatus
 from service.scenario_files import load_scenario
 
 MANOEUVRE = ("manoeuvre-corners", "manoeuvre-stop-go", "manoeuvre-reverse")
@@ -50,33 +57,62 @@ def variant(scenario: Scenario, forecast: str | None = None,
     return dataclasses.replace(scenario, planner=planner, forecast=fc)
 
 
-def fly(scenario: Scenario) -> dict[str, object]:
+@contextlib.contextmanager
+def predictor_tuning(tuning: FilterTuning | None):
+    """What-if: the planner-only mission's IMM with another ``FilterTuning`` (the
+    mission builds its forecaster itself and has no key for it)."""
+    if tuning is None:
+        yield
+        return
+    original = mission.TargetForecaster
+    mission.TargetForecaster = functools.partial(TargetForecaster, tuning=tuning)
+    try:
+        yield
+    finally:
+        mission.TargetForecaster = original
+
+
+# the what-if predictor of the table: an IMM that re-initialises on the first
+# measurement outside its gate instead of the fifth (FilterTuning.max_outliers)
+QUICK_GATE = FilterTuning(max_outliers=1)
+
+
+def fly(scenario: Scenario, tuning: FilterTuning | None = None) -> dict[str, object]:
     t0 = time.perf_counter()
-    log = run_mission(scenario)
+    with predictor_tuning(tuning):
+        log = run_mission(scenario)
     summary = summarize(log, scenario)
     st = scenario.planner
-    row: dict[str, object] = {"scenario": scenario.name,
-                              "forecast": scenario.forecast.kind.value,
+    kind = scenario.forecast.kind.value
+    if tuning is not None:
+        kind += f" (max_outliers {tuning.max_outliers})"
+    row: dict[str, object] = {"scenario": scenario.name, "forecast": kind,
                               "robust_band": st.robust_band.value}
     row.update(band_figures(log.position_m, log.target_m, st.d_min_m, st.d_max_m))
     row.update({"energy_J": summary["energy_used_J"], "disguise_m2": summary["disguise_m2"],
                 "latency_p95_ms": summary["plan_latency_ms"]["p95"],
+                "fallbacks": sum(r.status is PlanStatus.FALLBACK for r in log.results),
                 "wall_s": time.perf_counter() - t0})
     return row
 
 
 def rows(quick: bool = False):
-    bands = ("off", "reach", "trail")
+    """The table's missions: each manoeuvre-* with the perfect forecast, the IMM with
+    each robust band, and the what-if IMM (QUICK_GATE) with off and contingency; each
+    gentle paper-* with off (its own setting) and contingency."""
+    bands = ("off", "reach", "trail", "contingency")
     for name in MANOEUVRE[:1] if quick else MANOEUVRE:
         sc = load_scenario(name)
         if quick:
             sc = dataclasses.replace(sc, duration_s=4.0)
         yield fly(variant(sc, forecast="perfect", robust_band="off"))
-        for band in bands[::2] if quick else bands:
+        for band in ("off", "contingency") if quick else bands:
             yield fly(variant(sc, robust_band=band))
+        for band in ("off", "contingency"):
+            yield fly(variant(sc, robust_band=band), tuning=QUICK_GATE)
     for name in () if quick else GENTLE:
         sc = load_scenario(name)
-        for band in ("off", "trail"):
+        for band in ("off", "contingency"):
             yield fly(variant(sc, robust_band=band))
 
 
@@ -84,7 +120,8 @@ def markdown(row: dict[str, object]) -> str:
     return (f"| {row['scenario']} | {row['forecast']} | {row['robust_band']} | "
             f"{100 * row['in_band']:.1f} % | {row['worst_m']:.1f} m "
             f"({row['worst_over_d_max']:.2f} d_max) | {row['closest_m']:.1f} m | "
-            f"{row['energy_J']:.0f} | {row['disguise_m2']:.4g} |")
+            f"{row['energy_J']:.0f} | {row['disguise_m2']:.4g} | "
+            f"{row['latency_p95_ms']:.0f} | {row['fallbacks']} |")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -93,8 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", help="also write the rows to this file")
     args = parser.parse_args(argv)
     print("| scenario | forecast | robust band | in band | worst distance | closest | "
-          "energy, J | disguise, m^2 |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+          "energy, J | disguise, m^2 | plan p95, ms | fallbacks |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     out = []
     for row in rows(args.quick):
         out.append(row)

@@ -10,6 +10,16 @@ from importlib import resources
 import numpy as np
 import pytest
 
+from planner.contingency import (
+    BRANCH_COUNT,
+    HOVER_TURNS_DEG,
+    MOVING_TURNS_DEG,
+    branch_targets,
+    longest_chord_m,
+    recovery_displacement_m,
+    shared_slots,
+    stop_displacement_m,
+)
 from planner.mission import run_mission
 from planner.problem import EDGE, SubProblem
 from planner.reachable import (
@@ -221,3 +231,130 @@ def test_trail_mission_short() -> None:
     fig = band_figures(log.position_m, log.target_m, sc.planner.d_min_m, sc.planner.d_max_m)
     assert fig["in_band"] == 1.0
     assert all(np.all(np.isfinite(r.plan.position_m)) for r in log.results)
+
+
+# ---- contingency MPC (planner/contingency.py) ----------------------------------------
+
+def test_recovery_displacement_formula_and_chord() -> None:
+    # 90 degrees at 11 m/s: dv = 11 sqrt(2), dv^2 / (2 a) = 242 / 8
+    assert recovery_displacement_m(90.0, 11.0, 4.0) == pytest.approx(30.25)
+    assert recovery_displacement_m(180.0, 12.0, 4.0, 0.5) == pytest.approx(12.0 + 72.0)
+    assert recovery_displacement_m(0.0, 12.0, 4.0, 0.5) == pytest.approx(0.0)
+    assert stop_displacement_m(10.0, 4.0, 0.2) == pytest.approx(2.0 + 12.5)
+    assert longest_chord_m(8.0, 30.0) == pytest.approx(2.0 * np.sqrt(900.0 - 64.0))
+    assert longest_chord_m(10.0, 40.0, 48.0) == pytest.approx(2.0 * np.sqrt(48.0**2 - 100.0))
+
+
+@pytest.mark.parametrize("turn_deg", [90.0, 135.0, 180.0])
+def test_recovery_displacement_is_a_lower_bound(turn_deg: float) -> None:
+    """Whatever a monitor with |a| <= a_max does after the turn, its position relative
+    to the target moves at least the bound along dv before that relative velocity is
+    cancelled; the straight braking attains it."""
+    speed, a_max, dt = 11.0, 4.0, 0.01
+    v_before = np.array([speed, 0.0])
+    v_after = speed * np.array([np.cos(np.radians(turn_deg)), np.sin(np.radians(turn_deg))])
+    dv = v_before - v_after  # the monitor's velocity relative to the turned target
+    u = dv / np.linalg.norm(dv)
+    bound = recovery_displacement_m(turn_deg, speed, a_max)
+    rng = np.random.default_rng(5)
+    attained = []
+    for trial in range(60):
+        rel_v, rel_p = dv.copy(), np.zeros(2)
+        brake = trial == 0
+        for _ in range(4000):
+            if rel_v @ u <= 0.0:
+                break
+            a = -u * a_max if brake else rng.normal(size=2)
+            a = a * min(1.0, a_max / max(np.linalg.norm(a), 1e-12))
+            if not brake and rng.random() < 0.5:
+                a = -u * a_max * rng.uniform(0.5, 1.0) + 0.1 * a
+                a = a * min(1.0, a_max / max(np.linalg.norm(a), 1e-12))
+            rel_p = rel_p + rel_v * dt + 0.5 * a * dt**2
+            rel_v = rel_v + a * dt
+        else:
+            continue
+        attained.append(float(rel_p @ u))
+    assert attained and min(attained) >= bound - 0.2
+    assert attained[0] == pytest.approx(bound, abs=0.2)  # the straight braking
+
+
+def test_branch_targets_turn_stop_and_hover() -> None:
+    slot = 0.2
+    fc = _straight_forecast(30, slot, 11.0)
+    out, v = branch_targets(fc.position_m, slot, 10)
+    assert out.shape == (BRANCH_COUNT, 10, 3)
+    np.testing.assert_allclose(v, [11.0, 0.0])
+    tau = slot * np.arange(1, 11)
+    for j, deg in enumerate(MOVING_TURNS_DEG):
+        step = out[j, :, :2]  # p0 is the origin
+        np.testing.assert_allclose(np.linalg.norm(step, axis=1), 11.0 * tau)
+        heading = np.degrees(np.arctan2(step[:, 1], step[:, 0]))
+        np.testing.assert_allclose(np.cos(np.radians(heading - deg)), 1.0, atol=1e-9)
+    np.testing.assert_allclose(out[len(MOVING_TURNS_DEG), :, :2], 0.0, atol=1e-9)  # stops
+    np.testing.assert_allclose(out[:, :, 2], 100.0)
+    hover = np.tile([5.0, 5.0, 100.0], (30, 1))
+    out_h, v_h = branch_targets(hover, slot, 10, last_velocity_m_s=np.array([0.0, 10.0]))
+    assert np.linalg.norm(v_h) == pytest.approx(0.0)
+    for j, deg in enumerate(HOVER_TURNS_DEG):  # sets off at the last speed seen
+        step = out_h[j, -1, :2] - [5.0, 5.0]
+        assert np.linalg.norm(step) == pytest.approx(10.0 * 2.0)
+        assert np.arctan2(step[1], step[0]) == pytest.approx(
+            np.arctan2(np.sin(np.radians(90.0 + deg)), np.cos(np.radians(90.0 + deg))),
+            abs=1e-9)
+
+
+def _contingency_lin(st: PlannerSettings, fc: TargetForecast, q0: np.ndarray,
+                     v0: np.ndarray) -> Linearisation:
+    L = st.horizon
+    t = st.slot_s * np.arange(L + 1)
+    ref = q0 + t[:, None] * v0
+    return Linearisation(q0=q0, v0=v0, battery_above_reserve_j=1e5, target_m=fc.position_m,
+                         margin_m=np.zeros(L), ref_position_m=ref,
+                         ref_velocity_m_s=np.tile(v0, (L + 1, 1)),
+                         ref_accel_m_s2=np.zeros((L, 3)), solar_slope_w_m=0.0,
+                         solar_intercept_w=0.0)
+
+
+def test_contingency_branches_start_from_the_main_plan() -> None:
+    """Each branch starts where the main plan is after the shared slots (so it flies
+    the main plan's first accelerations), keeps its dynamics and the band about its
+    own target path; the targets are the turned / stopped extrapolations."""
+    st = PlannerSettings(d_min_m=10.0, d_max_m=40.0, horizon=25, robust_band="contingency",
+                         robust_lead_s=3.0, time_budget_s=0)
+    sub = SubProblem(st, VehicleModel(), horizon=25)
+    br = sub.branches
+    assert br is not None and br.H == 15 and br.n_shared == shared_slots(st, 15)
+    assert br.lead_slots[-1] >= br.H and len(br.lead_slots) == br.n_shared + br.n_coarse
+    fc = _straight_forecast(25, st.slot_s, 10.0)
+    q0, v0 = np.array([-25.0, -8.0, 104.0]), np.array([10.0, 0.0, 0.0])
+    out = sub.solve(_contingency_lin(st, fc, q0, v0))
+    assert out.ok
+    main_q = sub._direct.value(sub.Q)
+    main_v = sub._direct.value(sub.V)
+    n_s, dtc = br.n_shared, br.dtc
+    for j, b in enumerate(br.branches):
+        a, v, q = (sub._direct.value(x) for x in (b.A, b.V, b.Q))
+        v_prev = np.vstack([main_v[n_s - 1], v[:-1]])
+        q_prev = np.vstack([main_q[n_s - 1], q[:-1]])
+        np.testing.assert_allclose(v, v_prev + dtc * a, atol=1e-6)
+        np.testing.assert_allclose(q, q_prev + dtc * v_prev + 0.5 * dtc**2 * a, atol=1e-6)
+        assert np.all(np.linalg.norm(a, axis=1) <= 4.0 + 1e-6)
+        # the band about the branch's own target (slack counted)
+        pos = np.vstack([main_q[:n_s], q]) + q0
+        dist = np.linalg.norm(pos - br.targets_m[j], axis=1)
+        slack = sub._direct.value(b.s)
+        assert np.all(dist <= 1.2 * st.d_max_m + slack + 1e-4)
+        assert np.all(dist >= st.d_min_m - slack - 1e-4)
+    # branch 0: the target turned left (north) at its speed
+    p0 = fc.position_m[0, :2] - np.array([10.0, 0.0]) * st.slot_s
+    lead = st.slot_s * br.lead_slots
+    np.testing.assert_allclose(br.targets_m[0, :, :2], p0 + lead[:, None] * [0.0, 10.0],
+                               atol=1e-9)
+    assert br._ref_accel.shape == (BRANCH_COUNT, br.n_coarse, 3)
+
+
+def test_off_has_no_branches() -> None:
+    sub = SubProblem(PlannerSettings(horizon=10), VehicleModel(), horizon=10)
+    assert sub.branches is None
+    assert from_mapping(PlannerSettings, {"robust_band": "contingency"},
+                        "planner").robust_band is RobustBand.CONTINGENCY

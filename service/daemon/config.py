@@ -421,8 +421,9 @@ _PLANNER_KEYS: dict[str, dict[str, dict[str, Any]]] = {
         "margin_max_m": _rules("cap of the band tightening, m", ge=0),
         "robust_band": _rules("band against a manoeuvring target (docs/manoeuvres.md): off = "
                               "about the mean forecast, reach = tightened by the target's "
-                              "reachable set, trail = held behind the target",
-                              choices=("off", "reach", "trail")),
+                              "reachable set, trail = held behind the target, contingency "
+                              "= branch plans for a turn, reversal or stop must keep the band",
+                              choices=("off", "reach", "trail", "contingency")),
         "robust_lead_s": _rules("how far into the horizon the robust band applies, s", gt=0),
         "target_accel_max_m_s2": _rules("the target's largest acceleration (reach), m/s^2",
                                         gt=0),
