@@ -364,6 +364,9 @@ class ControlLoop:
         if res.status is PlanStatus.FALLBACK:
             self._consecutive_failures += 1
             self.stats.plan_failures += 1
+            if self._consecutive_failures in (1, 3) or self._consecutive_failures % 50 == 0:
+                log.warning("plan %d: fallback (%d in a row): %s", reply.seq,
+                            self._consecutive_failures, res.message or "no message")
             if self.plan is None:
                 return
         else:
@@ -540,6 +543,8 @@ class ControlLoop:
                             "solve_ms": self.plan.solve_time_s * 1e3,
                             "first_position_m": self.plan.plan.position_m[1],
                             "first_accel_m_s2": self.plan.plan.accel_m_s2[0]}
+            if self.plan.message:
+                line["plan"]["message"] = self.plan.message
             if self.plan_arrived_s > now - self.slot_s:
                 line["plan"]["position_m"] = self.plan.plan.position_m
         if self.forecast is not None:
