@@ -287,3 +287,37 @@ def longest_chord_m(d_min_m: float, d_max_m: float, reach_m: float | None = None
     A recovery displacement longer than this leaves the band whatever the start."""
     r = d_max_m if reach_m is None else reach_m
     return 2.0 * math.sqrt(max(r * r - d_min_m * d_min_m, 0.0))
+
+
+# Re-planning on a manoeuvre: when the forecast's present velocity changes by more
+# than MANOEUVRE_DV_M_S from one slot to the next (a turn, a stop or a restart of the
+# filter), the planner runs up to MANOEUVRE_SCA_ITER SCA iterations per slot (still
+# within its time budget) for MANOEUVRE_HOLD_SLOTS slots: one real-time iteration from
+# a plan made for the old heading is far from the new optimum.
+MANOEUVRE_DV_M_S = 2.0
+MANOEUVRE_SCA_ITER = 4
+MANOEUVRE_HOLD_SLOTS = 5
+
+
+class ManoeuvreDetector:
+    """Flags the slots after a jump of the forecast's present velocity."""
+
+    def __init__(self, slot_s: float) -> None:
+        self.slot_s = float(slot_s)
+        self._v: np.ndarray | None = None
+        self._hold = 0
+
+    def update(self, target_m: np.ndarray) -> bool:
+        """Feed one slot's forecast (L, 3); True while re-planning harder."""
+        b = np.asarray(target_m, dtype=float)
+        v = (b[1, :2] - b[0, :2]) / self.slot_s
+        if self._v is not None and float(np.linalg.norm(v - self._v)) > MANOEUVRE_DV_M_S:
+            self._hold = MANOEUVRE_HOLD_SLOTS
+        elif self._hold > 0:
+            self._hold -= 1
+        self._v = v
+        return self._hold > 0
+
+    def reset(self) -> None:
+        self._v = None
+        self._hold = 0

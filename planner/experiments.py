@@ -45,9 +45,11 @@ from planner.scenarios import Scenario
 from planner.summary import summarize
 from planner.types import MissionLog, PlanResult, PlanStatus
 
-SCENARIOS_NEEDED = ("paper-linear", "paper-sinusoid", "paper-random", "paper-linear-90s")
+MANOEUVRE_SCENARIOS = ("manoeuvre-corners", "manoeuvre-stop-go", "manoeuvre-reverse")
+SCENARIOS_NEEDED = ("paper-linear", "paper-sinusoid", "paper-random", "paper-linear-90s"
+                    ) + MANOEUVRE_SCENARIOS
 EXPERIMENTS = ("convergence", "horizon", "weights", "offline", "estimation", "airframe",
-               "pareto", "targets", "battery")
+               "pareto", "targets", "battery", "manoeuvres")
 MAX_WORKERS = 2
 PAPER_MU = (0.4, 0.6)
 # The paper runs Algorithm 1 "until convergence" at every slot and reports that 15
@@ -415,6 +417,9 @@ def mission_specs(base: Mapping[str, Scenario], plan: Sizes,
                          horizon=l100, airframe=a, label=f"{name} {a}")
                     for name in ("paper-sinusoid", "paper-random")
                     for a in ("fixed-wing", "rotary-wing")],
+        # not the paper's: manoeuvring targets (docs/manoeuvres.md), each as configured
+        "manoeuvres": [spec(_with(base[name], plan.duration_s), "base", label=name)
+                       for name in MANOEUVRE_SCENARIOS],
         "battery": [spec(lin, "base", mu=PAPER_MU, horizon=l100, label="30s"),
                     spec(_with(base["paper-linear-90s"], plan.battery_duration_s), "base",
                          mu=PAPER_MU, horizon=l100, label="90s")],
@@ -1148,9 +1153,34 @@ def _battery(runs: dict[str, Flown], plan: Sizes):
     return data, figs, claims
 
 
+def _manoeuvres(runs: dict[str, Flown], plan: Sizes):
+    rows = {}
+    for lab, f in runs.items():
+        st = f.spec.scenario.planner
+        dist = np.linalg.norm(f.log.position_m[1:] - f.log.target_m[1:], axis=1)
+        row = _row(f)
+        row["in_band_share"] = float(np.mean((dist >= st.d_min_m - 1e-6)
+                                             & (dist <= st.d_max_m + 1e-6)))
+        row["worst_over_d_max"] = float(np.max(dist) / st.d_max_m)
+        rows[lab] = row
+    ok = [r["in_band_share"] >= 0.98 and r["worst_over_d_max"] <= 1.2 for r in rows.values()]
+    claims = [Claim(
+        "issue 14", "(not the paper's) with the IMM forecast the monitor keeps the band in "
+        ">= 98 % of the slots and within 1.2 d_max of a target with sharp corners, stops "
+        "and reversals",
+        "; ".join(f"{k}: in band {_pct(r['in_band_share'])}, worst "
+                  f"{_fmt(r['worst_over_d_max'], 2)} d_max, energy {_fmt(r['energy_J'])} J, "
+                  f"disguise {_fmt(r['disguise_own_mu_m2'])} m^2" for k, r in rows.items()),
+        _verdict(all(ok), partly=any(ok)),
+        "rule: both bounds on every manoeuvre-* built-in (docs/manoeuvres.md)",
+        f"as configured (robust band, horizon), T = {plan.duration_s:g} s, 1 seed")]
+    return rows, {}, claims
+
+
 ANALYSES = {"convergence": _convergence, "horizon": _horizon, "weights": _weights,
             "offline": _offline, "estimation": _estimation, "airframe": _airframe,
-            "pareto": _pareto, "targets": _targets, "battery": _battery}
+            "pareto": _pareto, "targets": _targets, "battery": _battery,
+            "manoeuvres": _manoeuvres}
 
 
 # --- the whole set ----------------------------------------------------------------------

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from planner.contingency import MANOEUVRE_SCA_ITER, ManoeuvreDetector
 from planner.problem import SubProblem
 from planner.sca import ScaSolver, clip_accel, rollout
 from planner.settings import PlannerSettings, RotaryWingSettings, VehicleModel
@@ -69,6 +70,9 @@ class MpcPlanner:
         self._previous: np.ndarray | None = None  # accelerations of the last plan
         self._previous_plan: Plan | None = None  # the last plan (feasible: see step)
         self.converge_cold_start = True
+        # robust_band = "contingency": more SCA iterations right after a manoeuvre
+        self.detector = (ManoeuvreDetector(settings.slot_s)
+                         if self.sub.branches is not None else None)
 
     @property
     def mu(self) -> tuple[float, float]:
@@ -96,6 +100,7 @@ class MpcPlanner:
         self._previous_plan = None
         if self.sub.branches is not None:
             self.sub.branches.reset()
+            self.detector.reset()
         if self.nlp is not None:
             self.nlp.reset()
 
@@ -112,6 +117,9 @@ class MpcPlanner:
             raise ValueError(f"forecast must have shape ({self.horizon}, 3), "
                              f"got {forecast.position_m.shape}")
         t_start = time.perf_counter()
+        if self.detector is not None and self.detector.update(forecast.position_m) \
+                and max_iter is None:
+            max_iter = max(st.sca_max_iter, MANOEUVRE_SCA_ITER)  # within the budget
         init = self.warm_start(shift, state, forecast)
         deadline = None
         cold = self._previous is None

@@ -1,7 +1,7 @@
 """The manoeuvring-target table of docs/manoeuvres.md: planner-only missions (the exact
 model, the true target) for each scenario, forecast and robust band, one at a time.
 
-    nice -n 15 python -m service.manoeuvre_report [--quick] [--json FILE]
+    nice -n 19 python -m service.manoeuvre_report [--quick] [--only NAME] [--json FILE]
 
 Columns: scenario, forecast kind, robust band, in-band share of the slots (3-D distance
 to the true target inside [d_min, d_max]), worst distance (and as a multiple of d_max),
@@ -47,10 +47,12 @@ def band_figures(position_m: np.ndarray, target_m: np.ndarray, d_min_m: float,
 
 
 def variant(scenario: Scenario, forecast: str | None = None,
-            robust_band: str | None = None) -> Scenario:
+            robust_band: str | None = None, robust_lead_s: float | None = None) -> Scenario:
     planner = scenario.planner
     if robust_band is not None:
         planner = dataclasses.replace(planner, robust_band=robust_band)
+    if robust_lead_s is not None:
+        planner = dataclasses.replace(planner, robust_lead_s=robust_lead_s)
     fc = scenario.forecast
     if forecast is not None:
         fc = dataclasses.replace(fc, kind=forecast)
@@ -96,24 +98,36 @@ def fly(scenario: Scenario, tuning: FilterTuning | None = None) -> dict[str, obj
     return row
 
 
-def rows(quick: bool = False):
+# the trail band as measured on 2026-12-15 (its lead); contingency uses the file's
+TRAIL_LEAD_S = 3.0
+# the branch length contingency flies on a gentle scenario (the paper-* files keep 3 s)
+GENTLE_CONTINGENCY_LEAD_S = 5.0
+
+
+def rows(quick: bool = False, only: str | None = None):
     """The table's missions: each manoeuvre-* with the perfect forecast, the IMM with
-    each robust band, and the what-if IMM (QUICK_GATE) with off and contingency; each
-    gentle paper-* with off (its own setting) and contingency."""
-    bands = ("off", "reach", "trail", "contingency")
+    off, trail and contingency, and the what-if IMM (QUICK_GATE) with off and
+    contingency; each gentle paper-* with off (its own setting) and contingency."""
     for name in MANOEUVRE[:1] if quick else MANOEUVRE:
+        if only and name != only:
+            continue
         sc = load_scenario(name)
         if quick:
             sc = dataclasses.replace(sc, duration_s=4.0)
         yield fly(variant(sc, forecast="perfect", robust_band="off"))
-        for band in ("off", "contingency") if quick else bands:
-            yield fly(variant(sc, robust_band=band))
+        yield fly(variant(sc, robust_band="off"))
+        if not quick:
+            yield fly(variant(sc, robust_band="trail", robust_lead_s=TRAIL_LEAD_S))
+        yield fly(variant(sc, robust_band="contingency"))
         for band in ("off", "contingency"):
             yield fly(variant(sc, robust_band=band), tuning=QUICK_GATE)
     for name in () if quick else GENTLE:
+        if only and name != only:
+            continue
         sc = load_scenario(name)
-        for band in ("off", "contingency"):
-            yield fly(variant(sc, robust_band=band))
+        yield fly(variant(sc, robust_band="off"))
+        yield fly(variant(sc, robust_band="contingency",
+                          robust_lead_s=GENTLE_CONTINGENCY_LEAD_S))
 
 
 def markdown(row: dict[str, object]) -> str:
@@ -128,12 +142,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one short mission per band")
     parser.add_argument("--json", help="also write the rows to this file")
+    parser.add_argument("--only", choices=MANOEUVRE + GENTLE,
+                        help="only this scenario's rows")
     args = parser.parse_args(argv)
     print("| scenario | forecast | robust band | in band | worst distance | closest | "
           "energy, J | disguise, m^2 | plan p95, ms | fallbacks |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     out = []
-    for row in rows(args.quick):
+    for row in rows(args.quick, args.only):
         out.append(row)
         print(markdown(row), flush=True)
     if args.json:

@@ -13,7 +13,9 @@ import pytest
 from planner.contingency import (
     BRANCH_COUNT,
     HOVER_TURNS_DEG,
+    MANOEUVRE_HOLD_SLOTS,
     MOVING_TURNS_DEG,
+    ManoeuvreDetector,
     branch_targets,
     longest_chord_m,
     recovery_displacement_m,
@@ -222,11 +224,13 @@ def test_band_figures() -> None:
 
 
 def test_trail_mission_short() -> None:
-    """A few seconds of the corners built-in with its trail band: it plans every slot
+    """A few seconds of the corners built-in with the trail band: it plans every slot
     and the monitor stays in the band before the first corner."""
     sc = load_scenario("manoeuvre-corners")
     sc = dataclasses.replace(sc, duration_s=3.0,
-                             planner=dataclasses.replace(sc.planner, horizon=30))
+                             planner=dataclasses.replace(sc.planner, horizon=30,
+                                                         robust_band="trail",
+                                                         robust_lead_s=3.0))
     log = run_mission(sc)
     fig = band_figures(log.position_m, log.target_m, sc.planner.d_min_m, sc.planner.d_max_m)
     assert fig["in_band"] == 1.0
@@ -358,3 +362,43 @@ def test_off_has_no_branches() -> None:
     assert sub.branches is None
     assert from_mapping(PlannerSettings, {"robust_band": "contingency"},
                         "planner").robust_band is RobustBand.CONTINGENCY
+
+
+def test_manoeuvre_detector_flags_a_turn_for_the_hold() -> None:
+    slot = 0.2
+    det = ManoeuvreDetector(slot)
+    straight = _straight_forecast(10, slot, 11.0).position_m
+    assert not det.update(straight) and not det.update(straight + [2.2, 0.0, 0.0])
+    t = slot * np.arange(1, 11)
+    north = np.column_stack([np.full(10, 4.4), 11.0 * t, np.full(10, 100.0)])
+    flags = [det.update(north + [0.0, 2.2 * i, 0.0]) for i in range(MANOEUVRE_HOLD_SLOTS + 2)]
+    assert flags == [True] * MANOEUVRE_HOLD_SLOTS + [False, False]
+    det.reset()
+    assert not det.update(north)
+
+
+def _one_corner(band: str):
+    """A target at 11 m/s that turns 90 degrees left after 40 m without warning (the
+    IMM forecast), band 8-30 m, L = 30, 9 s, no deadline (the same plans on any load)."""
+    sc = load_scenario("manoeuvre-corners")
+    target = dataclasses.replace(sc.target, waypoints=((40.0, 0.0), (40.0, 200.0)))
+    planner = dataclasses.replace(sc.planner, horizon=30, robust_band=band,
+                                  robust_lead_s=4.0, time_budget_s=None)
+    sc = dataclasses.replace(sc, planner=planner, target=target, duration_s=9.0)
+    log = run_mission(sc)
+    return band_figures(log.position_m, log.target_m, 8.0, 30.0)
+
+
+def test_contingency_recovers_from_an_unannounced_corner() -> None:
+    """With the branches the monitor is where it can recover when the target turns:
+    it never gets further than 1.2 d_max (off: see the slow test below)."""
+    fig = _one_corner("contingency")
+    assert fig["worst_over_d_max"] <= 1.2
+    assert fig["closest_m"] >= 8.0 - 1e-6
+
+
+@pytest.mark.slow
+def test_off_loses_the_unannounced_corner() -> None:
+    """The same corner with the band about the mean forecast: measured 51 m (1.7 d_max)
+    on 2026-12-16; the contingency test's bound is not met without the branches."""
+    assert _one_corner("off")["worst_over_d_max"] > 1.2
