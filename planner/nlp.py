@@ -20,6 +20,7 @@ Only the fixed-wing airframe is modelled. CasADi is an optional dependency
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -35,13 +36,30 @@ from planner.types import MonitorState, Plan, PlanResult, PlanStatus, TargetFore
 
 SOLVERS = ("fatrop", "ipopt")
 NX, NU = 8, 5
+# the power epigraph variable in units of P_SCALE_W (fatrop does not scale variables: in W
+# its values and the epigraph residuals reach 1e3 next to O(1) accelerations)
+P_SCALE_W = 100.0
 
 
 @dataclass(frozen=True)
 class NlpOptions:
-    solver: str = "ipopt"  # fatrop stalls short of convergence here (docs/bench.md)
-    tol: float = 1e-6  # the interior-point method's optimality tolerance
+    solver: str = "fatrop"  # IPOPT is the checked reference (service/bench.py)
+    # the interior-point method's optimality tolerance (fatrop: on the scaled objective;
+    # 1e-6 there stalls at the iteration cap on a third of the slots, docs/bench.md)
+    tol: float = 1e-4
     max_iter: int = 300
+    # fatrop does not scale the problem: the objective's gradient reaches 2e4 (the reserve
+    # slack's 20 J/J on kJ states), so an absolute tol of 1e-6 is never met and it stalls
+    # at its iteration cap. Scaled by 1e-3 the largest gradient entries are O(10)
+    # (IPOPT scales its own objective by the gradient; it is given the objective unscaled).
+    objective_scale: float = 1e-3
+    # compile the program's functions to C at construction (CasADi's JIT through the
+    # system's C compiler: a one-off 1-2 min at L = 100, then the Hessian and Jacobian
+    # cost about a third; docs/bench.md). Needs a C compiler, so off by default.
+    jit: bool = False
+    # the start without a previous plan (``cold_solve``)
+    cold_mu_init: float = 1e-1
+    cold_max_iter: int = 1000
     # warm-start the multipliers from the last solve, shifted (IPOPT: with a small
     # initial barrier parameter, warm_start_init_point)
     warm_duals: bool = True
@@ -52,8 +70,8 @@ class NlpOptions:
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
             raise ValueError(f"NLP solver must be one of {SOLVERS}, got {self.solver!r}")
-        if not self.tol > 0 or self.max_iter < 1:
-            raise ValueError("NlpOptions: tol must be > 0 and max_iter >= 1")
+        if not self.tol > 0 or self.max_iter < 1 or not self.objective_scale > 0:
+            raise ValueError("NlpOptions: tol and objective_scale must be > 0, max_iter >= 1")
 
 
 class NlpPlanner:
@@ -113,7 +131,7 @@ class NlpPlanner:
         for k in range(L):
             x, u, xn = xs[k], us[k], xs[k + 1]
             q, v, e, c = x[0:3], x[3:6], x[6], x[7]
-            a, p, s = u[0:3], u[3], u[4]
+            a, p, s = u[0:3], P_SCALE_W * u[3], u[4]
             q_next = q + dt * v + 0.5 * dt**2 * a
             v_next = v + dt * a
             harvest = self._harvest(self._par_z0 + q[2])
@@ -121,11 +139,11 @@ class NlpPlanner:
                                              e - (dt / K_E) * (p - harvest), c))
             fv = self._power(v, a)
             cons = [ca.dot(a, a) <= (self.a_max - 0.1 * EDGE) ** 2,
-                    p - fv >= 0, s >= 0]
+                    (p - fv) / P_SCALE_W >= 0, s >= 0]
             if st.power_mode != "signed":
-                cons.append(p >= 0)
+                cons.append(u[3] >= 0)
             if st.power_mode == "abs":
-                cons.append(p + fv >= 0)
+                cons.append((p + fv) / P_SCALE_W >= 0)
             wn2 = ca.dot(v_next, v_next)
             speed_next = ca.sqrt(wn2)
             b = self._par_b[:, k]
@@ -149,25 +167,73 @@ class NlpPlanner:
         cost += st.slack_penalty_energy_per_j * K_E * xl[7]
         if st.terminal_kinetic_credit:
             cost -= 0.5 * af.mass_kg * ca.dot(xl[3:6], xl[3:6])
-        opti.minimize(cost)
         o = self.options
-        if o.solver == "fatrop":
-            opti.solver("fatrop", {"structure_detection": "auto", "expand": True,
-                                   "print_time": False, "debug": False},
-                        {"print_level": 0, "tol": o.tol, "max_iter": o.max_iter,
-                         "mu_init": o.mu_init})
-        else:
-            limit = {} if o.time_limit_s is None else {"max_wall_time": o.time_limit_s}
-            opti.solver("ipopt", {"expand": True, "print_time": False},
-                        {**limit, "print_level": 0, "tol": o.tol, "max_iter": o.max_iter,
-                         "sb": "yes", "mu_init": o.mu_init,
-                         "warm_start_init_point": "yes" if o.warm_duals else "no",
-                         "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6})
+        opti.minimize((o.objective_scale if o.solver == "fatrop" else 1.0) * cost)
+        self._opti, self._xs, self._us = opti, xs, us
+        self._configure(cold=False)
         self._opti, self._xs, self._us = opti, xs, us
         self._ng = int(opti.ng)
+        # where each u_k's acceleration sits in the flat primal vector (one value() call
+        # per solve instead of one per stage: Opti's value() is slow after a failed solve)
+        starts = np.arange(L) * (NX + NU) + NX
+        self._accel_index = starts[:, None] + np.arange(3)[None, :]
+        assert int(opti.nx) == L * (NX + NU) + NX
         # rows: the 7 start equalities, L stages of equal size, the terminal row
         self._rows_per_stage = (self._ng - 8) // L
         self._lam: np.ndarray | None = None  # multipliers of the last solve
+
+    def _configure(self, cold: bool) -> None:
+        """The solver and its options: ``cold`` for a start without a previous plan
+        (a large initial barrier parameter, mu_init = cold_mu_init, and more iterations),
+        else the warm slot's. Changing it rebuilds the solver on its next solve."""
+        o, opti = self.options, self._opti
+        mu_init = o.cold_mu_init if cold else o.mu_init
+        max_iter = o.cold_max_iter if cold else o.max_iter
+        jit = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"]}} \
+            if o.jit else {}
+        if o.solver == "fatrop":
+            opti.solver("fatrop", {"structure_detection": "auto", "expand": True,
+                                   "print_time": False, "debug": False, **jit},
+                        {"print_level": 0, "tol": o.tol, "max_iter": max_iter,
+                         "mu_init": mu_init})
+        else:
+            limit = {} if o.time_limit_s is None or cold \
+                else {"max_wall_time": o.time_limit_s}
+            opti.solver("ipopt", {"expand": True, "print_time": False, **jit},
+                        {**limit, "print_level": 0, "tol": o.tol, "max_iter": max_iter,
+                         "sb": "yes", "mu_init": mu_init,
+                         "warm_start_init_point": "yes" if o.warm_duals and not cold
+                         else "no",
+                         "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6})
+        self._cold = cold
+
+    def cold_solve(self, state: MonitorState, forecast: TargetForecast,
+                   init_accel: np.ndarray) -> PlanResult:
+        """The slot's plan without a previous plan: converged with the cold options from
+        ``init_accel`` (zero acceleration: fatrop converges from it in 60-100 iterations
+        at L = 100, where the SCA needs 150-200), then solved once more with the warm
+        options from that plan, which also builds the warm solver now rather than in
+        the first budgeted slot. The better of the two feasible plans."""
+        t0 = time.perf_counter()
+        self.reset()
+        self._configure(cold=True)
+        first = self.solve(state, forecast, init_accel)
+        self._configure(cold=False)
+        second = self.solve(state, forecast, first.plan.accel_m_s2)
+        best = second if second.status is not PlanStatus.FALLBACK and (
+            first.status is PlanStatus.FALLBACK or second.objective_j <= first.objective_j) \
+            else first
+        return dataclasses.replace(best, iterations=first.iterations + second.iterations,
+                                   solve_time_s=time.perf_counter() - t0)
+
+    def flat_primal(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """States (L+1, NX) and controls (L, NU) as the flat primal vector, in the
+        stage order the variables were declared in (x_0, u_0, x_1, ..., x_L)."""
+        return np.concatenate([np.hstack([x[:-1], u]).ravel(), x[-1]])
+
+    def _accel_of(self, w: np.ndarray) -> np.ndarray:
+        """The accelerations (L, 3) in the flat primal vector (stage order x_k, u_k)."""
+        return w[self._accel_index]
 
     # ---- one slot -------------------------------------------------------------------------
     def initial_guess(self, state: MonitorState, forecast: TargetForecast,
@@ -193,7 +259,7 @@ class NlpPlanner:
                                (st.d_min_m + margin + EDGE) - dist]) + 1e-3
         x = np.column_stack([plan.position_m - q0, plan.velocity_m_s, e,
                              np.full(self.L + 1, c)])
-        u = np.column_stack([plan.accel_m_s2, p, s])
+        u = np.column_stack([plan.accel_m_s2, p / P_SCALE_W, s])
         return x, u, plan
 
     def shifted_duals(self, shift: int) -> np.ndarray | None:
@@ -216,7 +282,7 @@ class NlpPlanner:
         if it keeps every hard bound (``score_plan``) and is not worse than the warm start:
         otherwise the warm start itself (status FALLBACK when the solver failed)."""
         t0 = time.perf_counter()
-        st, L, opti = self.settings, self.L, self._opti
+        st, opti = self.settings, self._opti
         q0 = np.asarray(state.position_m, float)
         margin = band_margin_m(st, forecast)
         opti.set_value(self._par_v0, np.asarray(state.velocity_m_s, float))
@@ -226,17 +292,16 @@ class NlpPlanner:
         opti.set_value(self._par_dmax, (st.d_max_m - margin - EDGE)[None, :])
         opti.set_value(self._par_dmin, (st.d_min_m + margin + EDGE)[None, :])
         x_init, u_init, warm = self.initial_guess(state, forecast, init_accel)
-        for k in range(L):
-            opti.set_initial(self._xs[k], x_init[k])
-            opti.set_initial(self._us[k], u_init[k])
-        opti.set_initial(self._xs[L], x_init[L])
-        lam = self.shifted_duals(shift) if self.options.warm_duals else None
-        opti.set_initial(opti.lam_g, lam if lam is not None else np.zeros(self._ng))
+        opti.set_initial(opti.x, self.flat_primal(x_init, u_init))
+        if self.options.solver == "ipopt":  # fatrop starts its multipliers itself
+            # (CasADi's interface has no warm_start_init_point); setting them costs 13 ms
+            lam = self.shifted_duals(shift) if self.options.warm_duals else None
+            opti.set_initial(opti.lam_g, lam if lam is not None else np.zeros(self._ng))
         iterations, message, accel = 0, "", None
         try:
             sol = opti.solve()
             stats = sol.stats()
-            accel = np.array([sol.value(self._us[k][0:3]) for k in range(L)]).reshape(L, 3)
+            accel = self._accel_of(np.asarray(sol.value(opti.x), float).ravel())
             converged = bool(stats.get("success", False))
             self._lam = np.array(sol.value(opti.lam_g)).ravel()
         except RuntimeError as exc:  # not converged: the last iterate is still readable
@@ -244,8 +309,7 @@ class NlpPlanner:
             converged = False
             message = f"nlp: {stats.get('return_status', exc)}"
             try:
-                accel = np.array([opti.debug.value(self._us[k][0:3])
-                                  for k in range(L)]).reshape(L, 3)
+                accel = self._accel_of(np.asarray(opti.debug.value(opti.x), float).ravel())
             except RuntimeError:
                 accel = None
         iterations = int(stats.get("iter_count", 0) or 0)

@@ -136,30 +136,45 @@ def bench_horizon(scenario: Scenario, horizon: int, slots: int, reference: bool,
 
 def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int,
                   method: str = "sca", warm_start: str = "shift",
-                  reference: str = "sca") -> dict[str, Any]:
+                  reference: str = "sca", nlp_options: Any = None) -> dict[str, Any]:
     """The quality gate per slot: at every ``every``-th slot of the real-time closed
     loop (planner ``method`` with ``warm_start``), the executed plan's objective on the
     slot's exact problem (``planner.slotscore.score_plan``) against the plan converged
     from the same state, forecast and warm start. ``reference``: "sca" (SCA to tol
     REFERENCE_TOL, cap REFERENCE_MAX_ITER), "nlp" (IPOPT from the warm start, tol 1e-6,
-    no time limit) or "best" (both; the lower objective). Also the per-slot latency and
-    iteration counts of the planner and how many executed plans broke a hard bound."""
+    no time limit), "best" (both; the lower objective) or "none" (latency only). Also
+    the per-slot latency (wall and CPU) and iteration counts of the planner and how many
+    executed plans broke a hard bound."""
     from planner.slotscore import score_plan
 
     planner = MpcPlanner(scenario.planner, scenario.vehicle, horizon=horizon,
-                         method=method, warm_start_kind=warm_start)
+                         method=method, warm_start_kind=warm_start, nlp_options=nlp_options)
     ref_nlp = None
     if reference in ("nlp", "best"):
         from planner.nlp import NlpOptions, NlpPlanner
 
         ref_nlp = NlpPlanner(scenario.planner, scenario.vehicle, horizon, mu=planner.mu,
-                             options=NlpOptions(warm_duals=False, mu_init=1e-2,
+                             options=NlpOptions(solver="ipopt", tol=REFERENCE_TOL,
+                                                warm_duals=False, mu_init=1e-2,
                                                 max_iter=1000))
     gaps, latency, iterations, infeasible, ref_iter = [], [], [], 0, []
+    cold_ms, statuses, cpu = None, {}, []
     st, vehicle = scenario.planner, scenario.vehicle
+    step_fn = planner.step
+
+    def timed_step(*args, **kwargs):  # the planner's CPU time (less noisy than wall time)
+        t0 = time.process_time()
+        out = step_fn(*args, **kwargs)
+        cpu.append(time.process_time() - t0)
+        return out
+
+    planner.step = timed_step
     for step in closed_loop(scenario, planner, slots):
         result = step.result
-        if step.k > 0:
+        statuses[result.status.value] = statuses.get(result.status.value, 0) + 1
+        if step.k == 0:
+            cold_ms = 1e3 * result.solve_time_s
+        else:
             latency.append(result.solve_time_s)
             iterations.append(result.iterations)
         got = score_plan(result.plan, step.state, step.forecast, st, vehicle, planner.mu)
@@ -180,16 +195,21 @@ def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int,
                 refs.append(conv.objective_j)
         if refs:
             gaps.append(_gap(got.objective_j, min(refs)))
-    g = np.array(gaps) if gaps else np.zeros(1)
+    g = np.array(gaps)
     return {"horizon": horizon, "every": every, "samples": len(gaps), "method": method,
             "warm_start": warm_start, "reference": reference,
             "objective_gap": {"min": float(np.min(g)), "median": float(np.median(g)),
-                              "p95": float(np.percentile(g, 95)), "max": float(np.max(g))},
+                              "p95": float(np.percentile(g, 95)), "max": float(np.max(g))}
+            if gaps else None,
             "latency_ms": latency_stats_ms(latency or [0.0]),
+            "cpu_ms": latency_stats_ms(cpu[1:] or [0.0]),
+            "cold_start_cpu_ms": 1e3 * cpu[0] if cpu else None,
             "iterations": {"median": float(np.median(iterations or [0])),
                            "max": int(max(iterations or [0]))},
             "reference_sca_iterations_median": float(np.median(ref_iter)) if ref_iter
             else None,
+            "cold_start_ms": cold_ms, "statuses": statuses,
+            "gaps": [float(x) for x in gaps],
             "infeasible_plans": infeasible}
 
 
@@ -386,8 +406,13 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--every", type=int, default=5)
     parser.add_argument("--method", choices=("sca", "nlp"), default="sca")
     parser.add_argument("--warm-start", choices=("shift", "track"), default="shift")
-    parser.add_argument("--reference", choices=("sca", "nlp", "best"), default="nlp")
+    parser.add_argument("--reference", choices=("sca", "nlp", "best", "none"), default="nlp")
     parser.add_argument("--max-iter", type=int, default=None)
+    parser.add_argument("--nlp-solver", choices=("ipopt", "fatrop"), default="fatrop")
+    parser.add_argument("--nlp-max-iter", type=int, default=300)
+    parser.add_argument("--nlp-mu-init", type=float, default=1e-4)
+    parser.add_argument("--nlp-tol", type=float, default=1e-4)
+    parser.add_argument("--nlp-jit", action="store_true")
     parser.add_argument("--time-budget", type=float, default=None)
     parser.add_argument("--no-budget", action="store_true")
     parser.add_argument("--json", default=None)
@@ -402,8 +427,17 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
         print(f"python -m service.bench: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     rt = realtime_scenario(scenario, args.max_iter, None, args.time_budget, args.no_budget)
+    nlp_options = None
+    if args.method == "nlp":
+        from planner.nlp import NlpOptions
+
+        nlp_options = NlpOptions(solver=args.nlp_solver, max_iter=args.nlp_max_iter,
+                                 mu_init=args.nlp_mu_init, tol=args.nlp_tol,
+                                 jit=args.nlp_jit,
+                                 time_limit_s=rt.planner.time_budget_s)
     row = per_slot_gaps(rt, args.horizon, args.slots, args.every, args.method,
-                        args.warm_start, args.reference)
+                        args.warm_start, args.reference, nlp_options)
+    row["nlp_options"] = None if nlp_options is None else dataclasses.asdict(nlp_options)
     row["time_budget_s"] = rt.planner.time_budget_s
     row["sca_max_iter"] = rt.planner.sca_max_iter
     row["machine"] = _machine()
