@@ -129,10 +129,18 @@ class MpcPlanner:
                 tol = min(COLD_START_TOL, st.sca_tol if tol is None else tol)
         elif st.time_budget_s is not None:
             deadline = t_start + st.time_budget_s
-        if self.nlp is not None and cold:
-            # the cold start: the NLP from the constant-velocity start with a large
-            # barrier parameter, then once more warm (planner/nlp.py cold_solve)
+        if self.nlp is not None and cold and self.nlp.options.cold_start == "nlp":
+            # the NLP from the constant-velocity start (planner/nlp.py cold_solve)
             result = self.nlp.cold_solve(state, forecast, init)
+            result = dataclasses.replace(result, solve_time_s=time.perf_counter() - t_start)
+        elif self.nlp is not None and cold:
+            # the cold start: the SCA converged, then the NLP from its plan (the
+            # interior point, started with a small barrier parameter, needs a good start)
+            first = self.sca.solve(state, forecast, init, max_iter=max_iter, tol=tol)
+            result = self.nlp.solve(state, forecast, first.plan.accel_m_s2, shift=shift)
+            if result.status is PlanStatus.FALLBACK or not result.objective_j <= score_plan(
+                    first.plan, state, forecast, st, self.vehicle, self.sub.mu).objective_j:
+                result = first
             result = dataclasses.replace(result, solve_time_s=time.perf_counter() - t_start)
         elif self.nlp is not None:
             result = self.nlp.solve(state, forecast, init, deadline_s=deadline, shift=shift)

@@ -57,7 +57,11 @@ class NlpOptions:
     # system's C compiler: a one-off 1-2 min at L = 100, then the Hessian and Jacobian
     # cost about a third; docs/bench.md). Needs a C compiler, so off by default.
     jit: bool = False
-    # the start without a previous plan (``cold_solve``)
+    # the planner's start without a previous plan (planner/mpc.py): "sca" = the SCA
+    # converged, then the NLP warm from its plan (the better of both; 6-7 s at L = 100);
+    # "nlp" = ``cold_solve`` from constant velocity (under 1 s, but it can end in a worse
+    # local optimum: +2.7 % on the slot of tests/test_mpc.py)
+    cold_start: str = "sca"
     cold_mu_init: float = 1e-1
     cold_max_iter: int = 1000
     # warm-start the multipliers from the last solve, shifted (IPOPT: with a small
@@ -70,6 +74,8 @@ class NlpOptions:
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
             raise ValueError(f"NLP solver must be one of {SOLVERS}, got {self.solver!r}")
+        if self.cold_start not in ("sca", "nlp"):
+            raise ValueError(f"NLP cold start must be 'sca' or 'nlp', got {self.cold_start!r}")
         if not self.tol > 0 or self.max_iter < 1 or not self.objective_scale > 0:
             raise ValueError("NlpOptions: tol and objective_scale must be > 0, max_iter >= 1")
 

@@ -413,6 +413,7 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--nlp-mu-init", type=float, default=1e-4)
     parser.add_argument("--nlp-tol", type=float, default=1e-4)
     parser.add_argument("--nlp-jit", action="store_true")
+    parser.add_argument("--nlp-cold-start", choices=("sca", "nlp"), default="sca")
     parser.add_argument("--time-budget", type=float, default=None)
     parser.add_argument("--no-budget", action="store_true")
     parser.add_argument("--json", default=None)
@@ -433,7 +434,7 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
 
         nlp_options = NlpOptions(solver=args.nlp_solver, max_iter=args.nlp_max_iter,
                                  mu_init=args.nlp_mu_init, tol=args.nlp_tol,
-                                 jit=args.nlp_jit,
+                                 jit=args.nlp_jit, cold_start=args.nlp_cold_start,
                                  time_limit_s=rt.planner.time_budget_s)
     row = per_slot_gaps(rt, args.horizon, args.slots, args.every, args.method,
                         args.warm_start, args.reference, nlp_options)

@@ -1,0 +1,134 @@
+"""planner/nlp.py: the staged NLP (fatrop) against the exact constraints, its warm start
+and the IPOPT reference on small horizons."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+from planner.nlp import NlpOptions, NlpPlanner  # noqa: E402
+from planner.sca import clip_accel, rollout  # noqa: E402
+from planner.settings import PlannerSettings, VehicleModel  # noqa: E402
+from planner.slotscore import score_plan  # noqa: E402
+from planner.types import MonitorState, PlanStatus, TargetForecast  # noqa: E402
+
+L = 20
+DT = 0.2
+
+
+def _slot(turn: float = 0.0, speed: float = 10.0) -> tuple[MonitorState, TargetForecast]:
+    """A slot 12 m behind and 4 m above a target flying east at ``speed`` (``turn``:
+    the target's northward acceleration, m/s^2: it curves north, or south if < 0)."""
+    q0, v0 = np.array([0.0, 0.0, 104.0]), np.array([11.0, 0.0, 0.0])
+    t = DT * np.arange(1, L + 1)
+    pos = np.column_stack([12.0 + speed * t, 0.5 * turn * t**2, np.full(L, 99.0)])
+    return MonitorState(0.0, q0, v0, 4000.0), TargetForecast(t, pos, np.full(L, 0.5))
+
+
+def _planner(solver: str = "fatrop", **kw) -> tuple[NlpPlanner, PlannerSettings, VehicleModel]:
+    st, vehicle = PlannerSettings(horizon=L, time_budget_s=None), VehicleModel()
+    return NlpPlanner(st, vehicle, L, options=NlpOptions(solver=solver, **kw)), st, vehicle
+
+
+def _exact_violation(plan, st: PlannerSettings, vehicle: VehicleModel) -> float:
+    """Worst violation of the hard bounds of (12), computed here from the plan's arrays
+    (not through slotscore): acceleration ball, speed range, climb and dive, altitude."""
+    af = vehicle.airframe
+    v, a, q = plan.velocity_m_s[1:], plan.accel_m_s2, plan.position_m[1:]
+    speed = np.linalg.norm(v, axis=1)
+    return float(max(0.0, *(np.linalg.norm(a, axis=1) - af.a_max_m_s2),
+                     *(speed - af.v_max_m_s), *(af.v_min_m_s - speed),
+                     *(v[:, 2] - af.sin_climb_max * speed),
+                     *(-v[:, 2] - af.sin_dive_max * speed),
+                     *(st.z_min_m - q[:, 2]), *(q[:, 2] - st.z_max_m)))
+
+
+def test_primal_vector_follows_the_declared_stage_order():
+    """The flat primal vector (set and read in one call) holds x_k, u_k where Opti
+    declared them: the warm start set through it reads back per stage."""
+    nlp, _, _ = _planner()
+    state, forecast = _slot()
+    x, u, _ = nlp.initial_guess(state, forecast, 0.1 * np.ones((L, 3)))
+    opti = nlp._opti
+    opti.set_initial(opti.x, nlp.flat_primal(x, u))
+    for k in (0, 7, L - 1):
+        np.testing.assert_allclose(np.ravel(opti.value(nlp._xs[k], opti.initial())), x[k])
+        np.testing.assert_allclose(np.ravel(opti.value(nlp._us[k], opti.initial())), u[k])
+    np.testing.assert_allclose(nlp._accel_of(nlp.flat_primal(x, u)), u[:, 0:3])
+
+
+@pytest.mark.parametrize("turn", [0.0, 0.8])
+def test_fatrop_finds_the_stages_and_its_plan_keeps_the_exact_constraints(turn):
+    nlp, st, vehicle = _planner()
+    state, forecast = _slot(turn)
+    result = nlp.cold_solve(state, forecast, np.zeros((L, 3)))
+    # structure detection saw L + 1 stages (a constraint coupling stages would break it)
+    assert nlp._opti.stats()["N"] == L + 1
+    assert result.status is PlanStatus.CONVERGED, result.message
+    plan = result.plan
+    # the executed plan is the exact rollout of its accelerations from the state
+    again = rollout(np.asarray(state.position_m), np.asarray(state.velocity_m_s),
+                    plan.accel_m_s2, st.slot_s)
+    np.testing.assert_allclose(again.position_m, plan.position_m, atol=1e-9)
+    assert _exact_violation(plan, st, vehicle) <= 1e-6
+    assert result.slack_energy_j == 0.0  # 4 kJ is plenty for 4 s
+    # a converged plan beats constant velocity on the slot's objective by a wide margin
+    straight = score_plan(rollout(np.asarray(state.position_m), np.asarray(state.velocity_m_s),
+                                  np.zeros((L, 3)), st.slot_s), state, forecast, st, vehicle)
+    assert result.objective_j < straight.objective_j - 100.0
+
+
+def test_plan_is_no_worse_than_its_warm_start():
+    """From a converged plan shifted by one slot (a warm slot), and with the solver
+    stopped after 2 iterations (its iterate is returned only if feasible and better):
+    the returned objective never exceeds the warm start's."""
+    nlp, st, vehicle = _planner()
+    state, forecast = _slot(turn=0.8)
+    first = nlp.cold_solve(state, forecast, np.zeros((L, 3)))
+    warm = np.vstack([first.plan.accel_m_s2[1:], np.zeros((1, 3))])
+    nxt = MonitorState(DT, first.plan.position_m[1], first.plan.velocity_m_s[1], 3900.0)
+    fc = TargetForecast(forecast.t_s + DT, forecast.position_m + [2.0, 0.0, 0.0],
+                        forecast.sigma_m)
+    warm_score = score_plan(rollout(nxt.position_m, nxt.velocity_m_s,
+                                    clip_accel(warm, vehicle.airframe.a_max_m_s2), st.slot_s),
+                            nxt, fc, st, vehicle)
+    for options in (NlpOptions(), NlpOptions(max_iter=2)):
+        nlp2 = NlpPlanner(st, vehicle, L, options=options)
+        result = nlp2.solve(nxt, fc, warm)
+        assert result.objective_j <= warm_score.objective_j + 1e-9, options
+        assert _exact_violation(result.plan, st, vehicle) <= 1e-6 or not warm_score.feasible()
+    assert result.status in (PlanStatus.FALLBACK, PlanStatus.MAX_ITER)
+
+
+@pytest.mark.parametrize(("turn", "speed"), [(0.8, 10.0), (-0.6, 9.0)])
+def test_staged_fatrop_reaches_the_ipopt_optimum_on_a_small_horizon(turn, speed):
+    """The same problem solved by fatrop (scaled objective, tol 1e-6 on it) and by IPOPT
+    (tol 1e-8) from the same start lands on the same optimum. Tolerance: fatrop's
+    stopping test bounds the scaled dual infeasibility by 1e-6, i.e. 1e-3 J per unit
+    change of a variable in the unscaled objective; over 20 stages of O(1) changes that
+    is well under 0.1 J, so 0.5 J on the objective (here -60 to -140 J) and 0.05 m on
+    the positions leave room for round-off only, not for another local optimum or a
+    stalled solve. (On the straight slot of the test above both solvers need 800+
+    iterations and agree to 0.3 J but not on the accelerations: the optimum switches
+    between two acceleration directions within one slot and is flat in the switch.)"""
+    state, forecast = _slot(turn, speed)
+    fat, _, _ = _planner("fatrop", tol=1e-6)
+    ipo, _, _ = _planner("ipopt", tol=1e-8, warm_duals=False)
+    a = fat.cold_solve(state, forecast, np.zeros((L, 3)))
+    b = ipo.cold_solve(state, forecast, np.zeros((L, 3)))
+    assert a.status is PlanStatus.CONVERGED and b.status is PlanStatus.CONVERGED
+    assert abs(a.objective_j - b.objective_j) <= 0.5, (a.objective_j, b.objective_j)
+    assert np.max(np.abs(a.plan.position_m - b.plan.position_m)) <= 0.05
+
+
+def test_options_are_checked():
+    with pytest.raises(ValueError, match="solver"):
+        NlpOptions(solver="snopt")
+    with pytest.raises(ValueError, match="objective_scale"):
+        NlpOptions(objective_scale=0.0)
+    with pytest.raises(ValueError):
+        NlpOptions(max_iter=0)
+    with pytest.raises(ValueError, match="cold start"):
+        NlpOptions(cold_start="zeros")
