@@ -1,7 +1,8 @@
 """The manoeuvring-target table of docs/manoeuvres.md: planner-only missions (the exact
 model, the true target) for each scenario, forecast and robust band, one at a time.
 
-    nice -n 19 python -m service.manoeuvre_report [--quick] [--only NAME] [--json FILE]
+    nice -n 19 python -m service.manoeuvre_report [--quick] [--only NAME]
+        [--time-budget S] [--json FILE]
 
 Columns: scenario, forecast kind, robust band, in-band share of the slots (3-D distance
 to the true target inside [d_min, d_max]), worst distance (and as a multiple of d_max),
@@ -98,20 +99,28 @@ def fly(scenario: Scenario, tuning: FilterTuning | None = None) -> dict[str, obj
     return row
 
 
+def _budget(scenario: Scenario, budget_s: float | None) -> Scenario:
+    """The scenario with another per-slot time budget (0: none; None: its own)."""
+    if budget_s is None:
+        return scenario
+    planner = dataclasses.replace(scenario.planner, time_budget_s=budget_s or None)
+    return dataclasses.replace(scenario, planner=planner)
+
+
 # the trail band as measured on 2026-12-15 (its lead); contingency uses the file's
 TRAIL_LEAD_S = 3.0
 # the branch length contingency flies on a gentle scenario (the paper-* files keep 3 s)
 GENTLE_CONTINGENCY_LEAD_S = 5.0
 
 
-def rows(quick: bool = False, only: str | None = None):
+def rows(quick: bool = False, only: str | None = None, budget_s: float | None = None):
     """The table's missions: each manoeuvre-* with the perfect forecast, the IMM with
     off, trail and contingency, and the what-if IMM (QUICK_GATE) with off and
     contingency; each gentle paper-* with off (its own setting) and contingency."""
     for name in MANOEUVRE[:1] if quick else MANOEUVRE:
         if only and name != only:
             continue
-        sc = load_scenario(name)
+        sc = _budget(load_scenario(name), budget_s)
         if quick:
             sc = dataclasses.replace(sc, duration_s=4.0)
         yield fly(variant(sc, forecast="perfect", robust_band="off"))
@@ -124,7 +133,7 @@ def rows(quick: bool = False, only: str | None = None):
     for name in () if quick else GENTLE:
         if only and name != only:
             continue
-        sc = load_scenario(name)
+        sc = _budget(load_scenario(name), budget_s)
         yield fly(variant(sc, robust_band="off"))
         yield fly(variant(sc, robust_band="contingency",
                           robust_lead_s=GENTLE_CONTINGENCY_LEAD_S))
@@ -144,12 +153,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", help="also write the rows to this file")
     parser.add_argument("--only", choices=MANOEUVRE + GENTLE,
                         help="only this scenario's rows")
+    parser.add_argument("--time-budget", type=float, metavar="S",
+                        help="per-slot planning budget for every row, s (0 = no deadline: "
+                        "the same plans whatever the machine's load); default: each "
+                        "scenario's own")
     args = parser.parse_args(argv)
     print("| scenario | forecast | robust band | in band | worst distance | closest | "
           "energy, J | disguise, m^2 | plan p95, ms | fallbacks |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     out = []
-    for row in rows(args.quick, args.only):
+    for row in rows(args.quick, args.only, args.time_budget):
         out.append(row)
         print(markdown(row), flush=True)
     if args.json:

@@ -402,3 +402,24 @@ def test_off_loses_the_unannounced_corner() -> None:
     """The same corner with the band about the mean forecast: measured 51 m (1.7 d_max)
     on 2026-12-16; the contingency test's bound is not met without the branches."""
     assert _one_corner("off")["worst_over_d_max"] > 1.2
+
+
+def test_contingency_planner_steps_late_and_resets() -> None:
+    """The daemon's use: steps whose plan arrives late (shift > 1) and a reset."""
+    from planner.mpc import MpcPlanner
+    from planner.types import MonitorState
+
+    st = PlannerSettings(d_min_m=8.0, d_max_m=30.0, horizon=20, robust_band="contingency",
+                         robust_lead_s=2.0, time_budget_s=0)
+    planner = MpcPlanner(st, VehicleModel())
+    assert planner.detector is not None
+    fc = _straight_forecast(20, st.slot_s, 11.0)
+    q0, v0 = np.array([-20.0, -4.0, 102.0]), np.array([11.0, 0.0, 0.0])
+    first = planner.step(MonitorState(0.0, q0, v0, 1e5), fc)
+    assert first.ok and planner.sub.branches._ref_accel is not None
+    late = planner.step(MonitorState(0.6, q0 + 3 * st.slot_s * v0, v0, 1e5),
+                        dataclasses.replace(fc, position_m=fc.position_m + [6.6, 0.0, 0.0]),
+                        shift=3)
+    assert late.ok and np.all(np.isfinite(late.plan.position_m))
+    planner.reset()
+    assert planner.sub.branches._ref_accel is None
