@@ -42,6 +42,17 @@ _STATUS = {
 }
 
 
+# Clarabel 0.11 counts time left over from earlier data updates into a reused solver's
+# solve_time and its MaxTime check (oxfordcontrol/Clarabel.rs issue 233; measured with
+# 0.11.1: the reported time of the same small solve grows from 1.3 to 4.6 ms over 4,000
+# updates while the wall time stays at 0.6 ms). A daemon reusing one solver for hours
+# would see every solve cut short at once (the 30-min soak of 2026-12-16: planning
+# failed for good after ~3,500 slots). So the time limit of a reused solver is widened
+# by the overhead its last solve reported, and the solver is rebuilt once that passes
+# PHANTOM_REBUILD_S.
+PHANTOM_REBUILD_S = 0.010
+
+
 def clarabel_status(name: str) -> SolveStatus:
     """Clarabel's SolverStatus name as a SolveStatus (anything else is numerical)."""
     return _STATUS.get(name, SolveStatus.NUMERICAL_ERROR)
@@ -99,6 +110,8 @@ class DirectSolver:
         self.options = options or ClarabelOptions(tol=sub.settings.solver_tol)
         self._built = False
         self._solver: clarabel.DefaultSolver | None = None
+        self.phantom_s = 0.0  # Clarabel's reported solve time minus the wall time, last solve
+        self.rebuilds = 0  # solvers dropped for a grown phantom time
         self.last_iterations = 0
         self.modelling_time_s = 0.0
         self.solver_time_s = 0.0
@@ -155,17 +168,23 @@ class DirectSolver:
     # ---- per solve ------------------------------------------------------------------
     def _clarabel(self, c: np.ndarray, a_vals: np.ndarray, b: np.ndarray,
                   options: ClarabelOptions, time_limit_s: float | None):
-        settings = options.settings(time_limit_s)
         solver = self._solver if options.reuse else None
+        if solver is not None and self.phantom_s > PHANTOM_REBUILD_S:
+            solver, self._solver = None, None
+            self.rebuilds += 1
+        t0 = time.perf_counter()
         try:
             if solver is not None and solver.is_data_update_allowed():
-                solver.update(q=c, A=a_vals, b=b, settings=settings)
+                limit = None if time_limit_s is None else time_limit_s + self.phantom_s
+                solver.update(q=c, A=a_vals, b=b, settings=options.settings(limit))
             else:
                 a = sp.csc_matrix((a_vals, self._a_indices, self._a_indptr),
                                   shape=(self._m, self._n))
-                solver = clarabel.DefaultSolver(self._P, c, a, b, self._cones, settings)
-                self._solver = solver
+                solver = clarabel.DefaultSolver(self._P, c, a, b, self._cones,
+                                                options.settings(time_limit_s))
+                self._solver = solver if options.reuse else None
             sol = solver.solve()
+            self.phantom_s = max(0.0, float(sol.solve_time) - (time.perf_counter() - t0))
             return sol, str(sol.status).split(".")[-1]
         except Exception as exc:  # noqa: BLE001 - a numerical failure is a status
             self._solver = None

@@ -179,3 +179,31 @@ def test_budget_spent_before_a_first_iterate_is_a_fallback(scenario):
     assert "budget" in result.message
     assert np.all(np.isfinite(result.plan.position_m))
     assert result.iterations == 0
+
+
+def test_reused_solver_time_limit_does_not_erode_over_a_long_flight(scenario, instances,
+                                                                    monkeypatch):
+    """Clarabel 0.11 counts time left over from earlier updates into a reused solver's
+    solve_time and MaxTime check (planner/fastsolve.py). The direct path measures that
+    overhead after every solve, widens the next time limit by it, and rebuilds the
+    solver once it passes the threshold (lowered here so a short run reaches it): over
+    many solves with a time limit no solve is cut short and the overhead stays bounded."""
+    import planner.fastsolve as fastsolve
+
+    monkeypatch.setattr(fastsolve, "PHANTOM_REBUILD_S", 2e-3)
+    sub = SubProblem(scenario.planner, scenario.vehicle, horizon=L)
+    assert sub.solve(instances[0]).ok
+    direct = sub._direct
+    first_phantom = direct.phantom_s
+    walls, phantoms, cut = [], [], 0
+    for k in range(400):
+        t = time.perf_counter()
+        out = sub.solve(instances[k % len(instances)], time_limit_s=0.25)
+        walls.append(time.perf_counter() - t)
+        phantoms.append(direct.phantom_s)
+        cut += out.status is SolveStatus.TIME_LIMIT
+    assert cut == 0
+    assert all(np.isfinite(phantoms)) and min(phantoms) >= 0.0
+    # rebuilt exactly when the overhead left by the previous solve passed 2 ms (with
+    # Clarabel 0.11.1 it is a few ms on this problem and grows with the updates)
+    assert direct.rebuilds == sum(p > 2e-3 for p in [first_phantom] + phantoms[:-1])
