@@ -998,6 +998,10 @@ def _check_soak(r: dict) -> None:
         r["setpoint_checks"]["out_of_envelope"] == 0, r["setpoint_checks"]
     assert sum(v for k, v in r["faults"].items() if k.endswith(":injected")) >= 3, r["faults"]
     assert r["engaged_s"] >= 0.9 * r["duration_s"], r
+    # engaged_s counts the fallback state too: the planner must actually be flying the
+    # target most of the time (the 2026-12-16 soak sat 1,148 s of 1,800 in fallback with
+    # a solver whose time limit had eroded, and this line is what says so)
+    assert r["states"].get("engaged", 0.0) >= 0.85 * r["duration_s"], r["states"]
     first = np.median([m for _, m in r["rss_mib"][:3]])
     last = np.median([m for _, m in r["rss_mib"][-3:]])
     assert last < first * 1.2 + 20, r["rss_mib"]  # bounded memory
