@@ -14,6 +14,12 @@ scores: delta sum p_k - delta sum f_k + penalties - the terminal kinetic credit,
 the exact power and harvest. No convexification: the NLP is the slot's problem itself,
 so its local optima are the ones SCA converges to (or better ones).
 
+The variables and constraints are declared strictly in stage order (x_0, u_0, x_1, ...,
+x_L), so fatrop's structure detection finds L + 1 stages. fatrop scales nothing, so the
+program is scaled here: the power epigraph is in units of P_SCALE_W and fatrop's
+objective is multiplied by ``objective_scale`` (docs/bench.md, "The NLP planner on
+fatrop": unscaled, it stalled at its iteration cap on every slot).
+
 Only the fixed-wing airframe is modelled. CasADi is an optional dependency
 (``pip install shadowwing[nlp]``); importing this module without it raises ImportError.
 """
@@ -53,9 +59,10 @@ class NlpOptions:
     # at its iteration cap. Scaled by 1e-3 the largest gradient entries are O(10)
     # (IPOPT scales its own objective by the gradient; it is given the objective unscaled).
     objective_scale: float = 1e-3
-    # compile the program's functions to C at construction (CasADi's JIT through the
-    # system's C compiler: a one-off 1-2 min at L = 100, then the Hessian and Jacobian
-    # cost about a third; docs/bench.md). Needs a C compiler, so off by default.
+    # compile the program's functions to C (CasADi's JIT through the system's C
+    # compiler) whenever the solver is built, i.e. on the first solve after
+    # construction and after each cold start's reconfiguration: 1-2 min each at L = 100,
+    # then the Hessian costs about a third (docs/bench.md). Off by default.
     jit: bool = False
     # the planner's start without a previous plan (planner/mpc.py): "sca" = the SCA
     # converged, then the NLP warm from its plan (the better of both; 6-7 s at L = 100);
@@ -211,13 +218,13 @@ class NlpPlanner:
                          "warm_start_init_point": "yes" if o.warm_duals and not cold
                          else "no",
                          "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6})
-        self._cold = cold
 
     def cold_solve(self, state: MonitorState, forecast: TargetForecast,
                    init_accel: np.ndarray) -> PlanResult:
         """The slot's plan without a previous plan: converged with the cold options from
-        ``init_accel`` (zero acceleration: fatrop converges from it in 60-100 iterations
-        at L = 100, where the SCA needs 150-200), then solved once more with the warm
+        ``init_accel`` (zero acceleration: on paper-linear's first slot at L = 100 fatrop
+        converged from it in 68 iterations, 0.47 s CPU, where the SCA needed 145
+        iterations, 6.1 s, for a 0.5 % worse plan), then solved once more with the warm
         options from that plan, which also builds the warm solver now rather than in
         the first budgeted slot. The better of the two feasible plans."""
         t0 = time.perf_counter()
