@@ -66,7 +66,7 @@ class ClarabelOptions:
     loosened, never disabled (without it Clarabel stalls at InsufficientProgress).
     ``reuse``: update one solver in place rather than building one per solve.
     ``retry_strict``: after a numerical failure, solve once more with Clarabel's
-    default (strict) refinement.
+    default (strict) refinement. ``reuse_guard``: see PHANTOM_REBUILD_S.
     """
 
     tol: float = 1e-6
@@ -76,6 +76,9 @@ class ClarabelOptions:
     max_iter: int = 100
     reuse: bool = True
     retry_strict: bool = True
+    # widen a reused solver's time limit by its leftover time and rebuild it past
+    # PHANTOM_REBUILD_S (False: Clarabel's own accounting, for the measurement only)
+    reuse_guard: bool = True
 
     def __post_init__(self) -> None:
         if not (self.tol > 0 and self.refinement_reltol > 0 and self.refinement_abstol > 0):
@@ -169,13 +172,16 @@ class DirectSolver:
     def _clarabel(self, c: np.ndarray, a_vals: np.ndarray, b: np.ndarray,
                   options: ClarabelOptions, time_limit_s: float | None):
         solver = self._solver if options.reuse else None
-        if solver is not None and self.phantom_s > PHANTOM_REBUILD_S:
+        guard = options.reuse_guard
+        if solver is not None and guard and self.phantom_s > PHANTOM_REBUILD_S:
             solver, self._solver = None, None
             self.rebuilds += 1
         t0 = time.perf_counter()
         try:
             if solver is not None and solver.is_data_update_allowed():
-                limit = None if time_limit_s is None else time_limit_s + self.phantom_s
+                limit = time_limit_s
+                if limit is not None and guard:
+                    limit += self.phantom_s
                 solver.update(q=c, A=a_vals, b=b, settings=options.settings(limit))
             else:
                 a = sp.csc_matrix((a_vals, self._a_indices, self._a_indptr),

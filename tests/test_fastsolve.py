@@ -207,3 +207,14 @@ def test_reused_solver_time_limit_does_not_erode_over_a_long_flight(scenario, in
     # rebuilt exactly when the overhead left by the previous solve passed 2 ms (with
     # Clarabel 0.11.1 it is a few ms on this problem and grows with the updates)
     assert direct.rebuilds == sum(p > 2e-3 for p in [first_phantom] + phantoms[:-1])
+
+
+def test_solver_soak_report_counts_every_slot():
+    """service/solver_soak.py (the long-flight measurement of docs/reliability.md), short."""
+    from service.solver_soak import solver_soak
+
+    r = solver_soak("demo", 12, guard=True, window=5)
+    assert [w["slots"] for w in r["windows"]] == [5, 10, 12]
+    assert sum(sum(w["statuses"].values()) for w in r["windows"]) == 12
+    assert all(0.0 <= w["leftover_ms_median"] <= w["leftover_ms_max"] < 1e3
+               for w in r["windows"])
