@@ -63,8 +63,9 @@ class MpcPlanner:
                 raise ValueError("planner method 'nlp' models the fixed-wing airframe only")
             from planner.nlp import NlpOptions, NlpPlanner  # optional dependency (casadi)
 
-            if nlp_options is None:
-                nlp_options = NlpOptions(time_limit_s=settings.time_budget_s)
+            if nlp_options is None:  # settings may carry them (service/bench.py missions)
+                nlp_options = getattr(settings, "nlp_options", None) or NlpOptions(
+                    time_limit_s=settings.time_budget_s)
             self.nlp = NlpPlanner(settings, vehicle, self.horizon, mu=self.sub.mu,
                                   options=nlp_options)
         self._previous: np.ndarray | None = None  # accelerations of the last plan

@@ -213,6 +213,57 @@ def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int,
             "infeasible_plans": infeasible}
 
 
+@dataclasses.dataclass(frozen=True)
+class MethodSettings(PlannerSettings):
+    """PlannerSettings with the planner method and NLP options that MpcPlanner reads,
+    so that ``run_mission`` flies them (PlannerSettings has no such keys)."""
+
+    method: str = "sca"
+    nlp_options: Any = None
+
+
+def with_method(scenario: Scenario, method: str, nlp_options: Any = None) -> Scenario:
+    st = scenario.planner
+    fields = {f.name: getattr(st, f.name) for f in dataclasses.fields(PlannerSettings)}
+    return dataclasses.replace(scenario, planner=MethodSettings(
+        **fields, method=method, nlp_options=nlp_options))
+
+
+def mission_spread(scenario: Scenario, horizon: int, seeds: int, method: str = "nlp",
+                   nlp_options: Any = None, slots: int | None = None) -> dict[str, Any]:
+    """The mission gate: whole missions (no time budget) over ``seeds`` forecast seeds
+    flown by the planner ``method`` and by the reference, IPOPT converged on every slot
+    (tol REFERENCE_TOL, no time limit, the SCA-converged cold start); objective, energy
+    and disguise per seed, their mean and standard deviation over the seeds, and the
+    per-seed gaps of the planner to the reference."""
+    from planner.nlp import NlpOptions
+
+    base = realtime_scenario(scenario, None, None, None, no_budget=True)
+    ref_options = NlpOptions(solver="ipopt", tol=REFERENCE_TOL, warm_duals=False,
+                             mu_init=1e-2, max_iter=1000)
+    runs = {"planner": with_method(base, method, nlp_options),
+            "reference": with_method(base, "nlp", ref_options)}
+    keys = ("objective_J", "energy_used_J", "disguise_m2")
+    out: dict[str, Any] = {"horizon": horizon, "seeds": seeds, "method": method,
+                           "slots": slots or scenario.slots}
+    for name, sc in runs.items():
+        rows = []
+        for seed in range(seeds):
+            t0 = time.process_time()
+            log = run_mission(sc, horizon=horizon, seed=seed, slots=slots)
+            q = _quality(log, sc)
+            q["cpu_s"] = time.process_time() - t0
+            q["fallbacks"] = sum(r.status is PlanStatus.FALLBACK for r in log.results)
+            rows.append(q)
+        out[name] = {"per_seed": rows,
+                     **{k: {"mean": float(np.mean([r[k] for r in rows])),
+                            "std": float(np.std([r[k] for r in rows], ddof=1))
+                            if seeds > 1 else 0.0} for k in keys}}
+    out["gap_per_seed"] = {k: [_gap(p[k], r[k]) for p, r in zip(
+        out["planner"]["per_seed"], out["reference"]["per_seed"], strict=True)] for k in keys}
+    return out
+
+
 def scaling_exponent(entries: list[dict[str, Any]]) -> float | None:
     """Least-squares slope of log(per-iteration time) against log(L)."""
     pts = [(e["horizon"], e["per_iteration_ms"]) for e in entries if e["per_iteration_ms"] > 0]
@@ -417,6 +468,8 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--time-budget", type=float, default=None)
     parser.add_argument("--no-budget", action="store_true")
     parser.add_argument("--json", default=None)
+    parser.add_argument("--missions", type=int, default=None, metavar="SEEDS",
+                        help="the mission gate over SEEDS seeds instead of the per-slot one")
     args = parser.parse_args(argv)
     if args.horizon < 2 or args.slots < 2 or args.every < 1:
         print("python -m service.bench: error: --horizon >= 2, --slots >= 2, --every >= 1",
@@ -436,6 +489,14 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
                                  mu_init=args.nlp_mu_init, tol=args.nlp_tol,
                                  jit=args.nlp_jit, cold_start=args.nlp_cold_start,
                                  time_limit_s=rt.planner.time_budget_s)
+    if args.missions is not None:
+        row = mission_spread(scenario, args.horizon, args.missions, args.method,
+                             nlp_options)
+        row["machine"] = _machine()
+        print(json.dumps(json_safe(row), indent=1))
+        if args.json:
+            _write(args.json, row)
+        return 0
     row = per_slot_gaps(rt, args.horizon, args.slots, args.every, args.method,
                         args.warm_start, args.reference, nlp_options)
     row["nlp_options"] = None if nlp_options is None else dataclasses.asdict(nlp_options)
