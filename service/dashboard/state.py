@@ -61,6 +61,18 @@ class DashboardSettings:
             raise ValueError(f"max_points must be >= 10, got {self.max_points}")
 
 
+def _decoded(kind: str, decode, payload: bytes, vid: str) -> dict:
+    """A status or plan document decoded and checked against its key's vehicle id."""
+    try:
+        doc = decode(payload)
+    except TelemetryError as exc:
+        raise _Reject(kind, str(exc)) from None
+    if doc["vehicle_id"] != vid:
+        raise _Reject(kind, f"vehicle_id {doc['vehicle_id']!r} does not match the key "
+                            f"segment {vid!r}")
+    return doc
+
+
 def _finite(x: Any) -> float | None:
     if isinstance(x, bool) or not isinstance(x, int | float):
         return None
@@ -197,13 +209,7 @@ class FleetState:
         return to_local(self.home, lat, lon, alt)
 
     def _status(self, vid: str, payload: bytes, now: float) -> None:
-        try:
-            doc = decode_status(payload)
-        except TelemetryError as exc:
-            raise _Reject("status", str(exc)) from None
-        if doc["vehicle_id"] != vid:
-            raise _Reject("status", f"vehicle_id {doc['vehicle_id']!r} does not match the key "
-                                    f"segment {vid!r}")
+        doc = _decoded("status", decode_status, payload, vid)
         with self._lock:
             v = self._vehicle(vid)
             v.status, v.status_rx_s = doc, now
@@ -213,13 +219,7 @@ class FleetState:
             v.trim(now)
 
     def _plan(self, vid: str, payload: bytes, now: float) -> None:
-        try:
-            doc = decode_plan(payload)
-        except TelemetryError as exc:
-            raise _Reject("plan", str(exc)) from None
-        if doc["vehicle_id"] != vid:
-            raise _Reject("plan", f"vehicle_id {doc['vehicle_id']!r} does not match the key "
-                                  f"segment {vid!r}")
+        doc = _decoded("plan", decode_plan, payload, vid)
         with self._lock:
             try:
                 points = [self._local(p["lat_deg"], p["lon_deg"], p["alt_m"])
