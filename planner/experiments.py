@@ -46,6 +46,7 @@ from planner.summary import summarize
 from planner.types import MissionLog, PlanResult, PlanStatus
 
 MANOEUVRE_SCENARIOS = ("manoeuvre-corners", "manoeuvre-stop-go", "manoeuvre-reverse")
+MANOEUVRE_FULL_S = 40.0  # the built-ins' length: shorter runs do not fly every manoeuvre
 SCENARIOS_NEEDED = ("paper-linear", "paper-sinusoid", "paper-random", "paper-linear-90s"
                     ) + MANOEUVRE_SCENARIOS
 EXPERIMENTS = ("convergence", "horizon", "weights", "offline", "estimation", "airframe",
@@ -418,7 +419,9 @@ def mission_specs(base: Mapping[str, Scenario], plan: Sizes,
                     for name in ("paper-sinusoid", "paper-random")
                     for a in ("fixed-wing", "rotary-wing")],
         # not the paper's: manoeuvring targets (docs/manoeuvres.md), each as configured
-        "manoeuvres": [spec(_with(base[name], plan.duration_s), "base", label=name)
+        "manoeuvres": [spec(_with(base[name], min(base[name].duration_s,
+                                                  plan.battery_duration_s)), "base",
+                            label=name)
                        for name in MANOEUVRE_SCENARIOS],
         "battery": [spec(lin, "base", mu=PAPER_MU, horizon=l100, label="30s"),
                     spec(_with(base["paper-linear-90s"], plan.battery_duration_s), "base",
@@ -1164,6 +1167,7 @@ def _manoeuvres(runs: dict[str, Flown], plan: Sizes):
         row["worst_over_d_max"] = float(np.max(dist) / st.d_max_m)
         rows[lab] = row
     ok = [r["in_band_share"] >= 0.98 and r["worst_over_d_max"] <= 1.2 for r in rows.values()]
+    flown_s = min((f.log.slots * f.log.slot_s for f in runs.values()), default=0.0)
     claims = [Claim(
         "issue 14", "(not the paper's) with the IMM forecast the monitor keeps the band in "
         ">= 98 % of the slots and within 1.2 d_max of a target with sharp corners, stops "
@@ -1171,9 +1175,10 @@ def _manoeuvres(runs: dict[str, Flown], plan: Sizes):
         "; ".join(f"{k}: in band {_pct(r['in_band_share'])}, worst "
                   f"{_fmt(r['worst_over_d_max'], 2)} d_max, energy {_fmt(r['energy_J'])} J, "
                   f"disguise {_fmt(r['disguise_own_mu_m2'])} m^2" for k, r in rows.items()),
-        _verdict(all(ok), partly=any(ok)),
-        "rule: both bounds on every manoeuvre-* built-in (docs/manoeuvres.md)",
-        f"as configured (robust band, horizon), T = {plan.duration_s:g} s, 1 seed")]
+        _verdict(all(ok), partly=any(ok)) if flown_s >= MANOEUVRE_FULL_S else "not tested",
+        "rule: both bounds on every manoeuvre-* built-in (docs/manoeuvres.md); not tested "
+        f"when shorter than {MANOEUVRE_FULL_S:g} s (not every manoeuvre flown)",
+        f"as configured (robust band, horizon), T = {flown_s:g} s, 1 seed")]
     return rows, {}, claims
 
 
