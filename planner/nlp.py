@@ -74,7 +74,11 @@ class NlpOptions:
     # warm-start the multipliers from the last solve, shifted (IPOPT: with a small
     # initial barrier parameter, warm_start_init_point)
     warm_duals: bool = True
-    mu_init: float = 1e-4
+    # the warm slot's initial barrier parameter: 1e-2 rather than 1e-4 costs about 30 %
+    # more iterations per slot but lets the closed loop leave a poor local optimum (the
+    # mission gate, docs/bench.md: paper-linear +16.7 % above the reference at 1e-4,
+    # -5.3 % at 1e-2)
+    mu_init: float = 1e-2
     # wall-time cap of one solve, s (IPOPT's max_wall_time; fatrop: iterations only)
     time_limit_s: float | None = None
 

@@ -461,7 +461,7 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-iter", type=int, default=None)
     parser.add_argument("--nlp-solver", choices=("ipopt", "fatrop"), default="fatrop")
     parser.add_argument("--nlp-max-iter", type=int, default=300)
-    parser.add_argument("--nlp-mu-init", type=float, default=1e-4)
+    parser.add_argument("--nlp-mu-init", type=float, default=1e-2)
     parser.add_argument("--nlp-tol", type=float, default=1e-4)
     parser.add_argument("--nlp-jit", action="store_true")
     parser.add_argument("--nlp-cold-start", choices=("sca", "nlp"), default="sca")

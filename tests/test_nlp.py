@@ -81,25 +81,41 @@ def test_fatrop_finds_the_stages_and_its_plan_keeps_the_exact_constraints(turn):
 
 
 def test_plan_is_no_worse_than_its_warm_start():
-    """From a converged plan shifted by one slot (a warm slot), and with the solver
-    stopped after 2 iterations (its iterate is returned only if feasible and better):
-    the returned objective never exceeds the warm start's."""
+    """The returned plan is the solver's iterate only if it keeps every hard bound and
+    is no worse than the warm start, else the warm start itself. From a feasible warm
+    start (the converged plan, its accelerations scaled by 0.8) the returned objective
+    never exceeds the warm start's, converged or stopped after 2 iterations. From the
+    converged plan shifted by one slot onto the next slot (its zero tail dives through
+    the floor: infeasible), the result keeps every bound or is the warm start with
+    status fallback."""
     nlp, st, vehicle = _planner()
     state, forecast = _slot(turn=0.8)
     first = nlp.cold_solve(state, forecast, np.zeros((L, 3)))
-    warm = np.vstack([first.plan.accel_m_s2[1:], np.zeros((1, 3))])
+
+    def score(s, f, accel):
+        plan = rollout(s.position_m, s.velocity_m_s,
+                       clip_accel(accel, vehicle.airframe.a_max_m_s2), st.slot_s)
+        return score_plan(plan, s, f, st, vehicle)
+
+    scaled = 0.8 * first.plan.accel_m_s2
+    warm_score = score(state, forecast, scaled)
+    assert warm_score.feasible() and warm_score.objective_j > first.objective_j + 1.0
+    for options in (NlpOptions(), NlpOptions(max_iter=2)):
+        result = NlpPlanner(st, vehicle, L, options=options).solve(state, forecast, scaled)
+        assert result.objective_j <= warm_score.objective_j + 1e-9, options
+        assert _exact_violation(result.plan, st, vehicle) <= 1e-6
+
+    shifted = np.vstack([first.plan.accel_m_s2[1:], np.zeros((1, 3))])
     nxt = MonitorState(DT, first.plan.position_m[1], first.plan.velocity_m_s[1], 3900.0)
     fc = TargetForecast(forecast.t_s + DT, forecast.position_m + [2.0, 0.0, 0.0],
                         forecast.sigma_m)
-    warm_score = score_plan(rollout(nxt.position_m, nxt.velocity_m_s,
-                                    clip_accel(warm, vehicle.airframe.a_max_m_s2), st.slot_s),
-                            nxt, fc, st, vehicle)
+    assert not score(nxt, fc, shifted).feasible()
     for options in (NlpOptions(), NlpOptions(max_iter=2)):
-        nlp2 = NlpPlanner(st, vehicle, L, options=options)
-        result = nlp2.solve(nxt, fc, warm)
-        assert result.objective_j <= warm_score.objective_j + 1e-9, options
-        assert _exact_violation(result.plan, st, vehicle) <= 1e-6 or not warm_score.feasible()
-    assert result.status in (PlanStatus.FALLBACK, PlanStatus.MAX_ITER)
+        result = NlpPlanner(st, vehicle, L, options=options).solve(nxt, fc, shifted)
+        if result.status is PlanStatus.FALLBACK:
+            np.testing.assert_allclose(result.plan.accel_m_s2, shifted)
+        else:
+            assert _exact_violation(result.plan, st, vehicle) <= 1e-6, options
 
 
 @pytest.mark.parametrize(("turn", "speed"), [(0.8, 10.0), (-0.6, 9.0)])
