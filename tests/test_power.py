@@ -133,7 +133,9 @@ def test_solar_tangent_is_a_lower_bound_on_the_range(z_ref):
     slope, intercept, shift = solar_lower_line(z_ref, 101.0, 400.0, SOLAR)
     z = np.linspace(101.0, 400.0, 1001)
     assert np.all(slope * z + intercept <= solar_power_w(z, SOLAR) + 1e-9)
-    assert shift == 0.0  # (5) is convex below ~860 m: the tangent needs no correction
+    # (5) is convex below ~860 m: the tangent needs no correction beyond the round-off
+    # of evaluating it at its own point of contact (hypothesis found 2.8e-14 W there)
+    assert shift <= 1e-9
     assert slope * z_ref + intercept == pytest.approx(float(solar_power_w(z_ref, SOLAR)))
 
 
