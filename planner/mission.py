@@ -22,7 +22,7 @@ from planner.power import (
     rotary_power_w,
     solar_power_w,
 )
-from planner.predictor import TargetForecaster
+from planner.predictor import FilterTuning, TargetForecaster
 from planner.sca import clip_accel, rollout
 from planner.scenarios import Scenario
 from planner.settings import Airframe
@@ -217,7 +217,8 @@ def closed_loop(scenario: Scenario, planner: MpcPlanner, slots: int, seed: int |
         trajectory = TargetTrajectory(scenario.target,
                                       max(scenario.duration_s, slots * dt) + 60.0)
     forecaster = TargetForecaster(scenario.forecast, trajectory,
-                                  scenario.seed if seed is None else seed)
+                                  scenario.seed if seed is None else seed,
+                                  FilterTuning(max_outliers=scenario.forecast.max_outliers))
     start = scenario.start
     q = np.array([start.x_m, start.y_m, start.z_m], dtype=float)
     v = np.array([start.vx_m_s, start.vy_m_s, start.vz_m_s], dtype=float)

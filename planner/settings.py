@@ -460,6 +460,7 @@ class ForecastSettings:
     kind: ForecastKind = ForecastKind.IMM
     measurement_sigma_m: float = 0.5
     noise_sigma_m: float = 0.5
+    max_outliers: int = 5  # imm / cv-kalman: consecutive gated-out fixes before a re-init
 
     def __post_init__(self) -> None:
         _finite("forecast", self)
@@ -467,3 +468,7 @@ class ForecastSettings:
         if self.measurement_sigma_m < 0 or self.noise_sigma_m < 0:
             raise SettingsError("forecast.measurement_sigma_m and forecast.noise_sigma_m "
                                 "must be >= 0")
+        if (not isinstance(self.max_outliers, int) or isinstance(self.max_outliers, bool)
+                or not 1 <= self.max_outliers <= 100):
+            raise SettingsError(f"forecast.max_outliers must be an integer in 1..100, "
+                                f"got {self.max_outliers!r}")

@@ -16,19 +16,16 @@ time budget spent before a first iterate, or a failed solve).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
-import functools
 import json
 import sys
 import time
 
 import numpy as np
 
-from planner import mission
 from planner.mission import run_mission
-from planner.predictor import FilterTuning, TargetForecaster
 from planner.scenarios import Scenario
+from planner.settings import ForecastSettings
 from planner.summary import summarize
 from planner.types import PlanStatus
 from service.scenario_files import load_scenario
@@ -60,35 +57,24 @@ def variant(scenario: Scenario, forecast: str | None = None,
     return dataclasses.replace(scenario, planner=planner, forecast=fc)
 
 
-@contextlib.contextmanager
-def predictor_tuning(tuning: FilterTuning | None):
-    """What-if: the planner-only mission's IMM with another ``FilterTuning`` (the
-    mission builds its forecaster itself and has no key for it)."""
-    if tuning is None:
-        yield
-        return
-    original = mission.TargetForecaster
-    mission.TargetForecaster = functools.partial(TargetForecaster, tuning=tuning)
-    try:
-        yield
-    finally:
-        mission.TargetForecaster = original
+# the quick-gate IMM of the table: it re-initialises on the first measurement outside
+# its gate instead of the fifth (`[forecast] max_outliers`)
+QUICK_GATE_MAX_OUTLIERS = 1
 
 
-# the what-if predictor of the table: an IMM that re-initialises on the first
-# measurement outside its gate instead of the fifth (FilterTuning.max_outliers)
-QUICK_GATE = FilterTuning(max_outliers=1)
+def quick_gate(scenario: Scenario) -> Scenario:
+    fc = dataclasses.replace(scenario.forecast, max_outliers=QUICK_GATE_MAX_OUTLIERS)
+    return dataclasses.replace(scenario, forecast=fc)
 
 
-def fly(scenario: Scenario, tuning: FilterTuning | None = None) -> dict[str, object]:
+def fly(scenario: Scenario) -> dict[str, object]:
     t0 = time.perf_counter()
-    with predictor_tuning(tuning):
-        log = run_mission(scenario)
+    log = run_mission(scenario)
     summary = summarize(log, scenario)
     st = scenario.planner
     kind = scenario.forecast.kind.value
-    if tuning is not None:
-        kind += f" (max_outliers {tuning.max_outliers})"
+    if scenario.forecast.max_outliers != ForecastSettings().max_outliers:
+        kind += f" (max_outliers {scenario.forecast.max_outliers})"
     row: dict[str, object] = {"scenario": scenario.name, "forecast": kind,
                               "robust_band": st.robust_band.value}
     row.update(band_figures(log.position_m, log.target_m, st.d_min_m, st.d_max_m))
@@ -115,7 +101,7 @@ GENTLE_CONTINGENCY_LEAD_S = 5.0
 
 def rows(quick: bool = False, only: str | None = None, budget_s: float | None = None):
     """The table's missions: each manoeuvre-* with the perfect forecast, the IMM with
-    off, trail and contingency, and the what-if IMM (QUICK_GATE) with off and
+    off, trail and contingency, and the quick-gate IMM (max_outliers 1) with off and
     contingency; each gentle paper-* with off (its own setting) and contingency."""
     for name in MANOEUVRE[:1] if quick else MANOEUVRE:
         if only and name != only:
@@ -129,7 +115,7 @@ def rows(quick: bool = False, only: str | None = None, budget_s: float | None = 
             yield fly(variant(sc, robust_band="trail", robust_lead_s=TRAIL_LEAD_S))
         yield fly(variant(sc, robust_band="contingency"))
         for band in ("off", "contingency"):
-            yield fly(variant(sc, robust_band=band), tuning=QUICK_GATE)
+            yield fly(quick_gate(variant(sc, robust_band=band)))
     for name in () if quick else GENTLE:
         if only and name != only:
             continue

@@ -57,3 +57,12 @@ def test_latency_histogram_quantiles_match_the_samples_in_bounded_memory():
         assert exact <= h.quantile(q) <= exact + LatencyHistogram.BIN_MS
     assert h.max_ms == 7000.0 and h.quantile(1.0) == 7000.0
     assert LatencyHistogram().quantile(0.5) is None
+
+
+def test_predictor_max_outliers_reaches_the_daemons_filter(tmp_path):
+    from service.daemon.config import PredictorConfig
+
+    cfg = replace(DaemonConfig(), predictor=PredictorConfig(kind="imm", max_outliers=1))
+    loop = ControlLoop(cfg, mav=None, zen=None, worker=None, marker=tmp_path / "m")
+    assert loop.predictor.tuning.max_outliers == 1
+    assert _loop(tmp_path).predictor.tuning.max_outliers == 5

@@ -154,3 +154,29 @@ def test_user_file_round_trips(tmp_path):
     assert dataclasses.replace(user.planner, horizon=100) == builtin.planner
     assert user.vehicle == builtin.vehicle and user.target == builtin.target
     assert user.forecast == builtin.forecast and user.rotary == builtin.rotary
+
+
+def test_forecast_max_outliers_is_checked_and_reaches_the_missions_filter(tmp_path,
+                                                                          monkeypatch):
+    for bad in ("0", "1.5", "true", "101"):
+        path = _copy_with(tmp_path, "max_outliers = 5", f"max_outliers = {bad}")
+        with pytest.raises(ScenarioError, match="max_outliers"):
+            load_scenario(str(path))
+    path = _copy_with(tmp_path, "max_outliers = 5", "max_outliers = 2")
+    scenario = load_scenario(str(path))
+    assert scenario.forecast.max_outliers == 2
+    import planner.mission as mission
+
+    seen = {}
+
+    class Built(Exception):
+        pass
+
+    def forecaster(settings, trajectory, seed, tuning=None):
+        seen["tuning"] = tuning
+        raise Built
+
+    monkeypatch.setattr(mission, "TargetForecaster", forecaster)
+    with pytest.raises(Built):
+        next(mission.closed_loop(scenario, planner=None, slots=1))
+    assert seen["tuning"].max_outliers == 2

@@ -296,6 +296,10 @@ class PredictorConfig(_Checked):
                      "(interacting multiple models)", choices=("cv-kalman", "imm"))
     measurement_sigma_m: float = _key(1.0, "standard deviation of a track position, m, per "
                                       "axis (the filter's R)", gt=0, le=1000)
+    max_outliers: int = _key(5, "consecutive tracks outside the filter's gate after which it "
+                             "re-initialises on the track (1 = at the first: reacts to a sharp "
+                             "turn a slot after it, trusts a lone bad fix the same way)",
+                             ge=1, le=100)
 
 
 @dataclass(frozen=True)
