@@ -976,7 +976,9 @@ def _soak(out: Path, duration_s: float, seed: int) -> dict:
         f.stop()
     lines = f.record()
     foot = f.footer()
+    in_band, band_slots = _in_band(f, -math.inf, math.inf)
     report = {"date": time.strftime("%Y-%m-%d"), "duration_s": duration_s, "seed": seed,
+              "in_band_true": round(in_band, 4), "in_band_slots": band_slots,
               "schedule": specs, "slots": foot["slots"],
               "deadline_misses": foot["deadline_misses"], "engaged_s": foot["engaged_s"],
               "states": foot["states"], "rss_mib": rss, "reengaged": reengaged,
@@ -1002,6 +1004,10 @@ def _check_soak(r: dict) -> None:
     # target most of the time (the 2026-12-16 soak sat 1,148 s of 1,800 in fallback with
     # a solver whose time limit had eroded, and this line is what says so)
     assert r["states"].get("engaged", 0.0) >= 0.85 * r["duration_s"], r["states"]
+    # and the aircraft must actually be tailing the target (true distance in the band):
+    # the 2026-12-16 soaks stayed "engaged" while a re-engagement after a link loss left
+    # the monitor hundreds of metres behind for the rest of the flight
+    assert r["in_band_true"] >= 0.9, (r["in_band_true"], r["in_band_slots"])
     first = np.median([m for _, m in r["rss_mib"][:3]])
     last = np.median([m for _, m in r["rss_mib"][-3:]])
     assert last < first * 1.2 + 20, r["rss_mib"]  # bounded memory
