@@ -809,12 +809,14 @@ def flood_flight(tmp_path_factory):
         f.stop()
 
 
-def _in_band(f: Flight, t0: float, t1: float) -> tuple[float, int]:
-    """Share of the engaged slots in [t0, t1] whose true distance is in [d_min, d_max]."""
+def _in_band(f: Flight, t0: float, t1: float,
+             states: tuple[str, ...] = ("engaged", "fallback")) -> tuple[float, int]:
+    """Share of the slots in [t0, t1] in ``states`` whose true distance is in
+    [d_min, d_max]."""
     truth = f.truth()
     p = f.scenario.planner
     ts = [ln["t_s"] for ln in f.slots() if t0 <= ln["t_s"] <= t1
-          and ln["state"] in ("engaged", "fallback")]
+          and ln["state"] in states]
     d = [math.dist([np.interp(t, truth["unix_s"], truth[k]) for k in ("x_m", "y_m", "z_m")],
                    [np.interp(t, truth["unix_s"], truth[k])
                     for k in ("target_x_m", "target_y_m", "target_z_m")]) for t in ts]
@@ -976,7 +978,9 @@ def _soak(out: Path, duration_s: float, seed: int) -> dict:
         f.stop()
     lines = f.record()
     foot = f.footer()
-    in_band, band_slots = _in_band(f, -math.inf, math.inf)
+    # the engaged state only: in fallback (a stale track) the standoff loiter leaves the
+    # band by design
+    in_band, band_slots = _in_band(f, -math.inf, math.inf, states=("engaged",))
     report = {"date": time.strftime("%Y-%m-%d"), "duration_s": duration_s, "seed": seed,
               "in_band_true": round(in_band, 4), "in_band_slots": band_slots,
               "schedule": specs, "slots": foot["slots"],
@@ -1004,7 +1008,8 @@ def _check_soak(r: dict) -> None:
     # target most of the time (the 2026-12-16 soak sat 1,148 s of 1,800 in fallback with
     # a solver whose time limit had eroded, and this line is what says so)
     assert r["states"].get("engaged", 0.0) >= 0.85 * r["duration_s"], r["states"]
-    # and the aircraft must actually be tailing the target (true distance in the band):
+    # and while engaged the aircraft must actually tail the target (true distance in the
+    # band):
     # the 2026-12-16 soaks stayed "engaged" while a re-engagement after a link loss left
     # the monitor hundreds of metres behind for the rest of the flight
     assert r["in_band_true"] >= 0.9, (r["in_band_true"], r["in_band_slots"])
