@@ -614,12 +614,20 @@ def killed_flight(tmp_path_factory):
         f.start()
         assert f.wait_state(("engaged",), 120.0), f.logs()
         f.fly(8.0)
+        import psutil
+
+        workers = psutil.Process(f.daemon.pid).children(recursive=True)
+        facts["workers"] = len(workers)
         facts["killed_unix_s"] = time.time()
         f.daemon.send_signal(signal.SIGKILL)
         f.daemon.wait(5.0)
         facts["rc"] = f.daemon.returncode
         facts["after_kill"] = (f.out / "record" / "record.jsonl").read_bytes()
-        time.sleep(1.0)
+        # the planner worker notices its daemon is gone and exits (no orphan)
+        _gone, alive = psutil.wait_procs(workers, timeout=5.0)
+        facts["orphans"] = [p.pid for p in alive]
+        for p in alive:
+            p.kill()
         facts["restart_unix_s"] = time.time()
         f.start_daemon()
         facts["ready_again"] = f.wait_state(("ready",), 60.0)
@@ -634,6 +642,7 @@ def killed_flight(tmp_path_factory):
 
 def test_the_flight_record_survives_kill_9(killed_flight, tmp_path):
     assert killed_flight["rc"] == -signal.SIGKILL
+    assert killed_flight["workers"] >= 1 and killed_flight["orphans"] == []
     raw = killed_flight["after_kill"]
     lines = raw.decode().splitlines()
     docs = [json.loads(ln) for ln in lines]  # flushed per slot: every line whole

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import asyncio
 import multiprocessing as mp
+import os
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
@@ -50,6 +52,20 @@ class PlanReply:
     result: PlanResult | None
     error: str
     compute_s: float  # wall time inside the worker
+
+
+def _exit_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
+    """The worker's initializer: a thread that ends the worker once the daemon that
+    started it is gone. A daemon killed with SIGKILL cannot shut its pool down, and the
+    spawned worker would otherwise live on as an orphan (seen after the kill -9 test)."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(period_s)
+            if os.getppid() != parent_pid:
+                os._exit(0)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def _configure(settings: PlannerSettings, vehicle: VehicleModel) -> float:
@@ -91,7 +107,9 @@ class PlannerWorker:
 
     def start(self) -> None:
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"))
+            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"),
+                                             initializer=_exit_with_parent,
+                                             initargs=(os.getpid(),))
 
     async def configure(self, settings: PlannerSettings, vehicle: VehicleModel) -> float:
         """Build (and compile) the planner in the worker; returns the build time, s."""
