@@ -44,12 +44,12 @@ _STATUS = {
 
 # Clarabel 0.11 counts time left over from earlier data updates into a reused solver's
 # solve_time and its MaxTime check (oxfordcontrol/Clarabel.rs issue 233; measured with
-# 0.11.1: the reported time of the same small solve grows from 1.3 to 4.6 ms over 4,000
-# updates while the wall time stays at 0.6 ms). A daemon reusing one solver for hours
-# would see every solve cut short at once (the 30-min soak of 2026-12-16: planning
-# failed for good after ~3,500 slots). So the time limit of a reused solver is widened
-# by the overhead its last solve reported, and the solver is rebuilt once that passes
-# PHANTOM_REBUILD_S.
+# 0.11.1 on a small QP: reported time median 1.3 ms over the first 100 updates, 4.6 ms
+# over updates 3,900-4,000, while the wall time stayed at 0.5-0.8 ms). A daemon reusing
+# one solver for hours would see every solve cut short at once (the 30-min soak of
+# 2026-12-16: planning failed for good after ~3,500 slots). So the time limit of a
+# reused solver is widened by the overhead its last solve reported, and the solver is
+# rebuilt once that passes PHANTOM_REBUILD_S.
 PHANTOM_REBUILD_S = 0.010
 
 

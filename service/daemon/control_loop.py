@@ -71,14 +71,14 @@ class LatencyHistogram:
     def __init__(self) -> None:
         self.counts = [0] * (self.BINS + 1)  # the last bin: 5 s and beyond
         self.n = 0
-        self.max_ms = math.nan
+        self.max_ms = -math.inf
 
     def add(self, ms: float) -> None:
         if not math.isfinite(ms) or ms < 0.0:
             return
         self.counts[min(int(ms / self.BIN_MS), self.BINS)] += 1
         self.n += 1
-        self.max_ms = ms if not self.max_ms >= ms else self.max_ms
+        self.max_ms = max(self.max_ms, ms)
 
     def quantile(self, q: float) -> float | None:
         """The q-quantile (nearest rank), None before the first sample."""
