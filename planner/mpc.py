@@ -12,9 +12,10 @@ import numpy as np
 
 from planner.contingency import MANOEUVRE_SCA_ITER, ManoeuvreDetector
 from planner.problem import SubProblem
+from planner.rejoin import RejoinGate, RejoinTuning, rejoin_plan
 from planner.sca import ScaSolver, clip_accel, rollout
 from planner.settings import PlannerSettings, RotaryWingSettings, VehicleModel
-from planner.slotscore import score_plan
+from planner.slotscore import band_margin_m, score_plan
 from planner.types import MonitorState, Plan, PlanResult, PlanStatus, TargetForecast
 from planner.warmstart import tracking_warm_start
 
@@ -32,11 +33,13 @@ FEASIBILITY_TOL = 1e-6
 
 
 class MpcPlanner:
-    """Without a previous plan (first slot, after ``reset``) the time budget does not
-    apply, and with ``converge_cold_start`` the SCA runs to convergence
-    (COLD_START_TOL, COLD_START_MAX_ITER): a real-time-iteration planner (one or two
-    SCA iterations per slot) tracks the optimum only from a converged start. Plan
-    that slot before engaging. An explicit ``max_iter`` passed to ``step`` is always obeyed."""
+    """Without a previous plan (first slot, after ``reset``) the slot's time budget does
+    not apply, and with ``converge_cold_start`` the SCA runs towards convergence
+    (COLD_START_TOL, COLD_START_MAX_ITER). ``step(cold_budget_s=...)`` bounds that cold
+    start in wall time instead (anytime: the last iterate when the budget is spent):
+    the daemon does, because its cold start is planned for a state predicted ahead by
+    that budget, and a flight cannot wait seconds for it (docs/daemon.md). An explicit
+    ``max_iter`` passed to ``step`` is always obeyed."""
 
     def __init__(self, settings: PlannerSettings, vehicle: VehicleModel,
                  airframe: str = "fixed-wing", rotary: RotaryWingSettings | None = None,
@@ -71,6 +74,12 @@ class MpcPlanner:
         self._previous: np.ndarray | None = None  # accelerations of the last plan
         self._previous_plan: Plan | None = None  # the last plan (feasible: see step)
         self.converge_cold_start = True
+        # far outside the band: the rejoin guidance instead of the SCA (planner/rejoin.py)
+        self.rejoin = None
+        if settings.rejoin_enter_m > 0 and airframe == "fixed-wing":
+            self.rejoin = RejoinGate(settings, RejoinTuning(
+                enter_m=settings.rejoin_enter_m, brake_m_s2=settings.rejoin_brake_m_s2,
+                closing_max_m_s=settings.rejoin_closing_max_m_s))
         # robust_band = "contingency": more SCA iterations right after a manoeuvre
         self.detector = (ManoeuvreDetector(settings.slot_s)
                          if self.sub.branches is not None else None)
@@ -99,6 +108,8 @@ class MpcPlanner:
     def reset(self) -> None:
         self._previous = None
         self._previous_plan = None
+        if self.rejoin is not None:
+            self.rejoin.reset()
         if self.sub.branches is not None:
             self.sub.branches.reset()
             self.detector.reset()
@@ -107,10 +118,11 @@ class MpcPlanner:
 
     def step(self, state: MonitorState, forecast: TargetForecast,
              max_iter: int | None = None, tol: float | None = None,
-             shift: int = 1) -> PlanResult:
+             shift: int = 1, cold_budget_s: float | None = None) -> PlanResult:
         """One slot. ``shift``: slots elapsed since the previous plan's start (1 in a
         closed loop that plans every slot); a shift of the whole horizon or more is a
-        cold start."""
+        cold start. ``cold_budget_s``: a wall-time budget for a cold start (None: no
+        budget, the iteration cap alone); ignored once there is a previous plan."""
         st = self.settings
         if shift >= self.horizon:
             self._previous = None
@@ -118,16 +130,25 @@ class MpcPlanner:
             raise ValueError(f"forecast must have shape ({self.horizon}, 3), "
                              f"got {forecast.position_m.shape}")
         t_start = time.perf_counter()
+        if self.rejoin is not None and self.rejoin.update(state.position_m, state.velocity_m_s,
+                                                          forecast):
+            rejoined = self._rejoin_step(state, forecast, t_start)
+            if rejoined is not None:
+                return rejoined
         if self.detector is not None and self.detector.update(forecast.position_m) \
                 and max_iter is None:
             max_iter = max(st.sca_max_iter, MANOEUVRE_SCA_ITER)  # within the budget
         init = self.warm_start(shift, state, forecast)
         deadline = None
         cold = self._previous is None
-        if cold:  # cold start: no budget (nothing to fall back on)
+        if cold:  # cold start: the slot's budget does not apply (nothing to fall back on)
             if self.converge_cold_start and max_iter is None:
                 max_iter = max(COLD_START_MAX_ITER, st.sca_max_iter)
                 tol = min(COLD_START_TOL, st.sca_tol if tol is None else tol)
+            if cold_budget_s is not None:
+                if not (cold_budget_s > 0 and np.isfinite(cold_budget_s)):
+                    raise ValueError(f"cold_budget_s must be > 0, got {cold_budget_s!r}")
+                deadline = t_start + float(cold_budget_s)
         elif st.time_budget_s is not None:
             deadline = t_start + st.time_budget_s
         if self.nlp is not None and cold and self.nlp.options.cold_start == "nlp":
@@ -137,7 +158,8 @@ class MpcPlanner:
         elif self.nlp is not None and cold:
             # the cold start: the SCA converged, then the NLP from its plan (the
             # interior point, started with a small barrier parameter, needs a good start)
-            first = self.sca.solve(state, forecast, init, max_iter=max_iter, tol=tol)
+            first = self.sca.solve(state, forecast, init, max_iter=max_iter, tol=tol,
+                                   deadline_s=deadline)
             result = self.nlp.solve(state, forecast, first.plan.accel_m_s2, shift=shift)
             if result.status is PlanStatus.FALLBACK or not result.objective_j <= score_plan(
                     first.plan, state, forecast, st, self.vehicle, self.sub.mu).objective_j:
@@ -178,3 +200,29 @@ class MpcPlanner:
         self._previous = result.plan.accel_m_s2.copy()
         self._previous_plan = result.plan
         return result
+
+    def _rejoin_step(self, state: MonitorState, forecast: TargetForecast,
+                     t_start: float) -> PlanResult | None:
+        """The rejoin guidance plan as the slot's plan (None if it broke a hard bound:
+        the SCA then plans the slot)."""
+        st = self.settings
+        margin = float(np.max(band_margin_m(st, forecast)))
+        plan = rejoin_plan(np.asarray(state.position_m, float),
+                           np.asarray(state.velocity_m_s, float), forecast, st,
+                           self.vehicle, self.rejoin.tuning, margin_m=margin)
+        score = score_plan(plan, state, forecast, st, self.vehicle, self.sub.mu)
+        if not score.feasible(FEASIBILITY_TOL):
+            return None
+        self._previous = plan.accel_m_s2.copy()
+        self._previous_plan = plan
+        b = np.asarray(forecast.position_m, float)
+        dist = np.linalg.norm(plan.position_m[1:] - b, axis=1)
+        worst = float(np.max(np.maximum.reduce([np.zeros_like(dist),
+                                                dist - (st.d_max_m - margin),
+                                                (st.d_min_m + margin) - dist])))
+        gap = float(np.linalg.norm(np.asarray(state.position_m, float) - b[0]))
+        return PlanResult(status=PlanStatus.REJOIN, plan=plan, objective_j=score.objective_j,
+                          energy_j=score.energy_j, disguise_m2=score.disguise_m2, iterations=0,
+                          solve_time_s=time.perf_counter() - t_start, solver_time_s=0.0,
+                          slack_dist_m=worst, slack_energy_j=score.slack_energy_j,
+                          message=f"rejoining the band: {gap:.0f} m from the target")

@@ -258,6 +258,13 @@ class PlannerSettings:
     # Credit the kinetic energy left at the horizon's end (an MPC terminal cost;
     # without it every plan brakes at its end to "spend" its kinetic energy).
     terminal_kinetic_credit: bool = True
+    # Rejoining the band from far outside it (planner/rejoin.py): beyond d_max +
+    # rejoin_enter_m the plan is a guidance law that closes at most at
+    # rejoin_closing_max_m_s and brakes at most at rejoin_brake_m_s2 (a low-drag fixed wing
+    # cannot brake at a_max); 0 = off (the SCA chases the target itself). Fixed wing only.
+    rejoin_enter_m: float = 30.0
+    rejoin_brake_m_s2: float = 0.3
+    rejoin_closing_max_m_s: float = 10.0
     # Solver
     solver_tol: float = 1e-6
     time_budget_s: float | None = 0.15  # anytime mode: stop SCA when spent (None = no deadline)
@@ -294,6 +301,11 @@ class PlannerSettings:
         _positive(s, robust_lead_s=self.robust_lead_s,
                   target_accel_max_m_s2=self.target_accel_max_m_s2,
                   target_speed_max_m_s=self.target_speed_max_m_s)
+        if self.rejoin_enter_m < 0 or 0 < self.rejoin_enter_m <= 5.0:
+            raise SettingsError(f"{s}.rejoin_enter_m must be 0 (off) or above 5 m (the "
+                                f"distance beyond the band at which the SCA takes over again)")
+        _positive(s, rejoin_brake_m_s2=self.rejoin_brake_m_s2,
+                  rejoin_closing_max_m_s=self.rejoin_closing_max_m_s)
         if self.time_budget_s == 0:  # TOML has no null: 0 means "no deadline"
             object.__setattr__(self, "time_budget_s", None)
         if self.time_budget_s is not None and not (

@@ -55,14 +55,15 @@ class Plan:
 
 
 class PlanStatus(enum.Enum):
-    """Outcome of one slot's SCA. Every status but FALLBACK returns an iterate that a
-    subproblem solved (feasible for that convex inner approximation)."""
+    """Outcome of one slot's SCA. Every status but FALLBACK and REJOIN returns an iterate
+    that a subproblem solved (feasible for that convex inner approximation)."""
 
     CONVERGED = "converged"  # SCA met its tolerance
     MAX_ITER = "max_iter"  # iteration cap reached; best iterate returned
     DEADLINE = "deadline"  # time budget spent; best iterate returned
     SOLVER_FAILED = "solver_failed"  # a later subproblem failed; the best iterate returned
     FALLBACK = "fallback"  # no solve succeeded; shifted previous plan returned
+    REJOIN = "rejoin"  # far outside the band: the guidance plan of planner/rejoin.py
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ __all__ = [
 
 KEY_ROOT = "shadowwing"
 STATES = ("idle", "ready", "planning", "engaged", "fallback", "disengaged")
-SOLVE_STATUSES = ("converged", "max_iter", "deadline", "solver_failed", "fallback")
+SOLVE_STATUSES = ("converged", "max_iter", "deadline", "solver_failed", "fallback", "rejoin")
 COMMANDS = ("engage", "disengage")
 # Why a track sample was rejected (status.tracks_rejected keys; service.daemon.track_gate).
 REJECT_REASONS = ("decode_error", "schema", "wrong_target", "range", "stale_or_reordered",

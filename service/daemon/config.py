@@ -316,8 +316,12 @@ class EngagementConfig(_Checked):
     reserve_action: str = _key("rtl", "when the battery reserve is projected to be "
                                "breached: disengage and request RTL, loiter, or only "
                                "disengage", choices=("rtl", "loiter", "none"))
-    cold_start_timeout_s: float = _key(60.0, "give up engaging if the cold-start SCA has "
-                                       "not converged within this time", gt=0)
+    cold_start_budget_s: float = _key(1.0, "wall-time budget of the cold start (the SCA's "
+                                      "last iterate when spent); its plan starts this "
+                                      "much (+ 0.4 s) ahead of the measured state, carried "
+                                      "forward in a straight line", gt=0, le=10)
+    cold_start_timeout_s: float = _key(60.0, "give up engaging if no usable cold-start "
+                                       "plan arrived within this time", gt=0)
     marker_file: str = _key("", "file that exists while the daemon commands the aircraft; "
                             "found at start-up (a crash or restart while engaged), "
                             "auto_engage is off for that run and an engage command is "
@@ -433,6 +437,14 @@ _PLANNER_KEYS: dict[str, dict[str, dict[str, Any]]] = {
                                         gt=0),
         "target_speed_max_m_s": _rules("the target's largest speed (reach), m/s", gt=0),
         "terminal_kinetic_credit": _rules("credit the kinetic energy left at the horizon end"),
+        "rejoin_enter_m": _rules("beyond d_max by this much the plan is the rejoin guidance "
+                                 "(docs/daemon.md), not the SCA, until back within 5 m of "
+                                 "the band at under 3 m/s relative; 0 = off", ge=0, le=10000),
+        "rejoin_brake_m_s2": _rules("the rejoin plan's largest deceleration along the flight "
+                                    "path (a low-drag fixed wing brakes at its drag)",
+                                    gt=0, le=20),
+        "rejoin_closing_max_m_s": _rules("the rejoin plan's fastest approach relative to the "
+                                         "target", gt=0, le=100),
         "solver_tol": _rules("convex solver tolerance", gt=0),
         "time_budget_s": _rules("anytime budget per slot, s; 0 or unset = no deadline",
                                 ge=0),

@@ -43,7 +43,10 @@ from wire.modes import COMMAND_MODE, FLAVORS, LOITER_MODE, RTL_MODE, Flavor
 log = logging.getLogger("shadowwing.loop")
 
 PARAMS_WAIT_S = 10.0  # plan with the configured model alone if the autopilot stays silent
-COLD_LEAD_S = 3.0  # first cold start: plan this far ahead of now (then measured)
+# a cold start is planned this much beyond its budget ahead of now: the request's trip
+# to the worker, the forecast and the reply's trip back
+COLD_LEAD_MARGIN_S = 0.4
+REJOIN_TOLERANCE_FACTOR = 4.0  # the replan tolerances while the plan is a rejoin plan
 ALT_GATE_MARGIN_M = 30.0  # setpoint heights allowed this far outside [z_min_m, z_max_m]
 
 
@@ -159,7 +162,6 @@ class ControlLoop:
         self._submitted_s = math.nan
         self._start_from = "measured"
         self._seq = 0
-        self._cold_s = COLD_LEAD_S
         self._consecutive_failures = 0
         self._last_track_stamp = -math.inf
         self._last_track_local: np.ndarray | None = None
@@ -282,7 +284,8 @@ class ControlLoop:
                 or self._pending is not None):
             return
         cold = self.plan is None
-        t0 = now + (self._cold_s if cold else 0.0)
+        cold_budget = float(self.cfg.engagement.cold_start_budget_s)
+        t0 = now + (cold_budget + COLD_LEAD_MARGIN_S if cold else 0.0)
         dt = t0 - v.t_s
         pos = v.position_m + v.velocity_m_s * dt  # the measured state carried to t0
         vel = v.velocity_m_s
@@ -293,19 +296,26 @@ class ControlLoop:
             # the tracking error. Re-anchoring on the measured state every slot would let
             # each plan postpone what the slow loops of the autopilot did not yet do.
             a = self.cfg.adapter
+            # While rejoining, the tolerance is wider: at rejoin speeds the airspeed loop runs
+            # a few metres ahead of the plan (the along-track law sees a stale position), and
+            # re-anchoring the closing profile on it every time ratchets the speed up (a
+            # flight of 2026-12-16 went to 30 m/s and flew past the target).
+            widen = REJOIN_TOLERANCE_FACTOR if self.plan.status is PlanStatus.REJOIN else 1.0
             try:
                 prev = reference_at(self.plan.plan, self.plan_t0_s, self.slot_s, t0)
             except SetpointError:
                 prev = None
             if (prev is not None and not prev.beyond_horizon
-                    and np.linalg.norm(prev.position_m - pos) <= a.replan_tolerance_m
-                    and np.linalg.norm(prev.velocity_m_s - vel) <= a.replan_tolerance_m_s):
+                    and np.linalg.norm(prev.position_m - pos) <= widen * a.replan_tolerance_m
+                    and np.linalg.norm(prev.velocity_m_s - vel)
+                    <= widen * a.replan_tolerance_m_s):
                 pos, vel = prev.position_m, prev.velocity_m_s
                 self._start_from = "plan"
         if cold:
             shift = self.horizon
         else:
-            shift = max(1, int(round((t0 - self.plan_t0_s) / self.slot_s)))
+            # 0 while a cold start's plan has not begun yet (it starts ahead of now)
+            shift = max(0, int(round((t0 - self.plan_t0_s) / self.slot_s)))
         try:
             forecast = self.predictor.forecast(t0, self.slot_s, self.horizon)
         except Exception as exc:  # noqa: BLE001 - no forecast, no plan this slot
@@ -319,7 +329,7 @@ class ControlLoop:
             self.stats.faults_injected[inject] += 1
         req = PlanRequest(seq=self._seq, t0_s=t0, position_m=pos, velocity_m_s=vel,
                           battery_j=battery, forecast=forecast, shift=shift, inject=inject,
-                          inject_delay_s=delay)
+                          inject_delay_s=delay, cold_budget_s=cold_budget if cold else None)
         self._pending = self.worker.submit(req)
         self._pending_boundaries = 0
         self._submitted_s = now
@@ -352,8 +362,10 @@ class ControlLoop:
             self.stats.plan_failures += 1
             return
         self.stats.solve_status[res.status.value] += 1
-        if self.plan is None:  # the cold start: next time plan this far ahead
-            self._cold_s = min(max(reply.compute_s * 1.2, 0.5), 30.0)
+        if self.plan is None and now > reply.t0_s:
+            log.warning("cold start plan arrived %.2f s after its start (budget %.2f s): "
+                        "the next slot replans from the measured state", now - reply.t0_s,
+                        self.cfg.engagement.cold_start_budget_s)
         if not all(np.all(np.isfinite(a)) for a in (res.plan.position_m, res.plan.velocity_m_s,
                                                      res.plan.accel_m_s2)):
             # never fly a non-finite plan: the previous one goes on (evaluated at the time)

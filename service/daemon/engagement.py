@@ -8,7 +8,8 @@ States (published in the status as ``state``)::
 * ``idle``: something needed is missing (MAVLink link, a fresh track, airborne, or a
   mode the daemon may command in: GUIDED / OFFBOARD, or permission to request it).
 * ``ready``: all present, not enabled yet (``auto_engage`` or an engage command).
-* ``planning``: enabled; the cold-start SCA converges (seconds) before any command.
+* ``planning``: enabled; the cold-start SCA runs (``cold_start_budget_s``, 1 s by
+  default) before any command.
 * ``engaged``: commanding from the current plan.
 * ``fallback``: the track is stale or the solver is failing: the last valid plan is
   flown for ``fallback_hold_s``, then a standoff loiter about the last prediction.
@@ -49,7 +50,7 @@ class Inputs:
     track_fresh: bool  # a valid track younger than tracks.stale_s
     airborne: bool
     in_command_mode: bool  # the autopilot is in GUIDED (ArduPlane) / OFFBOARD (PX4)
-    plan_ready: bool  # the cold start has converged (a valid plan exists)
+    plan_ready: bool  # the cold start has delivered (a valid plan exists)
     plan_ok: bool  # the latest plan is usable (not a run of solver failures)
     reserve_breach_projected: bool = False
     engage_requested: bool = False  # an engage command arrived this tick
@@ -158,10 +159,10 @@ class EngagementMachine:
                 return Decision(self.state, command=False, reason=self.reason)
             if not (i.plan_ready and i.plan_ok and i.track_fresh):
                 if now - self._entered_s > self.planning_timeout_s:
-                    return self._disengage(now, f"no converged cold start within "
+                    return self._disengage(now, f"no usable cold start plan within "
                                                 f"{self.planning_timeout_s:g} s")
                 return Decision(self.state, command=False, reason=self.reason)
-            self._go(now, State.ENGAGED, "cold start converged: engaged")
+            self._go(now, State.ENGAGED, "cold start planned: engaged")
             self._mode_seen = i.in_command_mode
 
         # ENGAGED or FALLBACK from here on

@@ -40,6 +40,7 @@ class PlanRequest:
     forecast: TargetForecast
     shift: int  # slots since the previous plan's start (>= horizon: cold start)
     max_iter: int | None = None
+    cold_budget_s: float | None = None  # a cold start's wall-time budget (None: no budget)
     # TEST ONLY ([planner_faults]): "fail" (no plan), "nan" (NaN positions), "overrun"
     inject: str = ""
     inject_delay_s: float = 0.0
@@ -88,7 +89,8 @@ def _solve(req: PlanRequest) -> PlanReply:
         state = MonitorState(t_s=req.t0_s, position_m=np.asarray(req.position_m, float),
                              velocity_m_s=np.asarray(req.velocity_m_s, float),
                              battery_j=float(req.battery_j))
-        result = _PLANNER.step(state, req.forecast, max_iter=req.max_iter, shift=req.shift)
+        result = _PLANNER.step(state, req.forecast, max_iter=req.max_iter, shift=req.shift,
+                               cold_budget_s=req.cold_budget_s)
     except Exception as exc:  # noqa: BLE001 - a failed solve is a status, not a crash
         return PlanReply(req.seq, req.t0_s, None, f"{type(exc).__name__}: {exc}",
                          time.perf_counter() - t0)
