@@ -236,6 +236,9 @@ class PlannerSettings:
     z_max_m: float = 400.0  # ceiling; also the top of the solar bound's validity range
     power_mode: PowerMode = PowerMode.CLIP
     load_factor_bound: LoadFactorBound = LoadFactorBound.PROJECTION
+    # "sca": Algorithm 1 (the paper's); "nlp": the exact per-slot problem by a Newton-type
+    # NLP solver (planner/nlp.py, CasADi: the optional dependency shadowwing[nlp])
+    method: str = "sca"
     # SCA (Algorithm 1)
     sca_tol: float = 1e-4  # relative objective change that ends the SCA loop
     # Real-time iteration: one SCA iteration per slot from the shifted previous plan
@@ -283,6 +286,8 @@ class PlannerSettings:
             raise SettingsError(f"{s}.horizon must be an integer >= 2, got {self.horizon!r}")
         if not (isinstance(self.sca_max_iter, int) and self.sca_max_iter >= 1):
             raise SettingsError(f"{s}.sca_max_iter must be an integer >= 1")
+        if self.method not in ("sca", "nlp"):
+            raise SettingsError(f"{s}.method must be 'sca' or 'nlp', got {self.method!r}")
         if self.mu_horizontal < 0 or self.mu_vertical < 0:
             raise SettingsError(f"{s}.mu_horizontal and {s}.mu_vertical must be >= 0")
         if self.d_min_m >= self.d_max_m:

@@ -215,18 +215,18 @@ def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int,
 
 @dataclasses.dataclass(frozen=True)
 class MethodSettings(PlannerSettings):
-    """PlannerSettings with the planner method and NLP options that MpcPlanner reads,
-    so that ``run_mission`` flies them (PlannerSettings has no such keys)."""
+    """PlannerSettings with the NLP options that MpcPlanner reads, so that
+    ``run_mission`` flies them (the options are the bench's flags, not settings keys)."""
 
-    method: str = "sca"
     nlp_options: Any = None
 
 
 def with_method(scenario: Scenario, method: str, nlp_options: Any = None) -> Scenario:
     st = scenario.planner
     fields = {f.name: getattr(st, f.name) for f in dataclasses.fields(PlannerSettings)}
-    return dataclasses.replace(scenario, planner=MethodSettings(
-        **fields, method=method, nlp_options=nlp_options))
+    fields["method"] = method
+    return dataclasses.replace(scenario, planner=MethodSettings(**fields,
+                                                                nlp_options=nlp_options))
 
 
 def mission_spread(scenario: Scenario, horizon: int, seeds: int, method: str = "nlp",

@@ -171,3 +171,29 @@ def test_mission_gate_flies_the_chosen_method_and_the_ipopt_reference():
     assert all(r["fallbacks"] == 0 for r in row["planner"]["per_seed"])
     assert all(abs(g) < 0.05 for g in row["gap_per_seed"]["objective_J"]), row["gap_per_seed"]
     assert row["reference"]["objective_J"]["std"] >= 0.0
+
+
+def test_the_daemon_config_key_selects_the_nlp_planner_in_the_worker():
+    """`[planner] method = "nlp"` in a daemon config reaches the planning worker: it builds
+    the NLP planner and a request comes back as an NLP plan that keeps the exact bounds."""
+    from service.daemon import planner_worker as pw
+    from service.daemon.config import config_from_mapping
+
+    cfg = config_from_mapping({"planner": {"method": "nlp", "horizon": L}})
+    assert cfg.planner.method == "nlp"
+    pw._configure(cfg.planner, cfg.vehicle)
+    assert pw._PLANNER is not None and pw._PLANNER.nlp is not None
+    state, fc = _slot()
+    first = pw._solve(pw.PlanRequest(seq=1, t0_s=0.0, position_m=state.position_m,
+                                     velocity_m_s=state.velocity_m_s,
+                                     battery_j=state.battery_j, forecast=fc, shift=L,
+                                     cold_budget_s=5.0))
+    assert first.result is not None, first.error
+    warm = pw._solve(pw.PlanRequest(seq=2, t0_s=DT, position_m=first.result.plan.position_m[1],
+                                    velocity_m_s=first.result.plan.velocity_m_s[1],
+                                    battery_j=state.battery_j, forecast=fc, shift=1))
+    assert warm.result is not None and warm.result.status is not PlanStatus.FALLBACK, warm
+    assert _exact_violation(warm.result.plan, cfg.planner, cfg.vehicle) <= 1e-6
+    pw._PLANNER = None
+    with pytest.raises(Exception, match="method"):
+        config_from_mapping({"planner": {"method": "ipopt"}})

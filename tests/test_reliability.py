@@ -495,6 +495,12 @@ def test_mavlink_loss_stops_commanding_and_resumes_only_on_engage(link_flight):
     first = after[0]
     assert first["t_s"] - first["vehicle"]["t_s"] < 0.5  # the state is fresh
     assert any(t[1] == "planning" and t[2] == "engaged" and t[0] > reengage for t in tr), tr
+    # the cold start is bounded (engagement.cold_start_budget_s = 1 s): planning ends within
+    # a few seconds, not after a converged SCA (10-16 s before 2026-12-16's fix, while the
+    # aircraft flew uncommanded)
+    began = next(t[0] for t in tr if t[2] == "planning" and t[0] > reengage)
+    ended = next(t[0] for t in tr if t[1] == "planning" and t[2] == "engaged" and t[0] > began)
+    assert ended - began <= 4.0, (began, ended, tr)
     # the companion heartbeat told the truth: the loop was healthy all along
     mav = f.footer()["mavlink"]
     assert mav["heartbeats_withheld"] <= 3, mav
@@ -994,6 +1000,7 @@ def _soak(out: Path, duration_s: float, seed: int) -> dict:
               "in_band_true": round(in_band, 4), "in_band_slots": band_slots,
               "schedule": specs, "slots": foot["slots"],
               "deadline_misses": foot["deadline_misses"], "engaged_s": foot["engaged_s"],
+              "transitions": foot["transitions"][-30:],
               "states": foot["states"], "rss_mib": rss, "reengaged": reengaged,
               "faults": f.fault_log()["counts"], "tracks_rejected": foot["tracks_rejected"],
               "record": {"lines": len(lines), "header": lines[0]["kind"] == "header",
@@ -1012,16 +1019,18 @@ def _check_soak(r: dict) -> None:
     assert r["setpoint_checks"]["nonfinite"] == 0 and \
         r["setpoint_checks"]["out_of_envelope"] == 0, r["setpoint_checks"]
     assert sum(v for k, v in r["faults"].items() if k.endswith(":injected")) >= 3, r["faults"]
-    assert r["engaged_s"] >= 0.9 * r["duration_s"], r
+    assert r["engaged_s"] >= 0.9 * r["duration_s"], (r["engaged_s"], r["states"],
+                                                     r["transitions"])
     # engaged_s counts the fallback state too: the planner must actually be flying the
     # target most of the time (the 2026-12-16 soak sat 1,148 s of 1,800 in fallback with
     # a solver whose time limit had eroded, and this line is what says so)
-    assert r["states"].get("engaged", 0.0) >= 0.85 * r["duration_s"], r["states"]
+    assert r["states"].get("engaged", 0.0) >= 0.85 * r["duration_s"], (r["states"],
+                                                                        r["transitions"])
     # and while engaged the aircraft must actually tail the target (true distance in the
     # band):
     # the 2026-12-16 soaks stayed "engaged" while a re-engagement after a link loss left
     # the monitor hundreds of metres behind for the rest of the flight
-    assert r["in_band_true"] >= 0.9, (r["in_band_true"], r["in_band_slots"])
+    assert r["in_band_true"] >= 0.9, (r["in_band_true"], r["in_band_slots"], r["transitions"])
     first = np.median([m for _, m in r["rss_mib"][:3]])
     last = np.median([m for _, m in r["rss_mib"][-3:]])
     assert last < first * 1.2 + 20, r["rss_mib"]  # bounded memory
@@ -1038,3 +1047,34 @@ def test_soak_30_min_with_random_faults(tmp_path):
     """30 minutes engaged, real time (the daemon runs on the wall clock: a sped-up sim
     would starve its planner), under a random fault schedule: ~35 min of wall time."""
     _check_soak(_soak(tmp_path, 1800.0, seed=30))
+
+
+@pytest.mark.slow
+def test_a_reengagement_far_from_the_target_rejoins_the_band(tmp_path):
+    """A 6 s MAVLink cut mid-flight: ArduPlane's GUIDED loiters away while the daemon is
+    disengaged; after the engage command the plan is the rejoin guidance, then the SCA,
+    and the true distance is back in the band and stays there (~3 min of wall time; the
+    default suite checks the pieces: tests/test_rejoin.py and the link flight above)."""
+    f = Flight(tmp_path, faults=("mavlink-cut@20+6",))
+    try:
+        f.start()
+        assert f.wait_state(("engaged",), 90.0), f.logs()
+        assert f.wait_state(("disengaged",), 60.0), f.logs()
+        assert wait_until(lambda: f.status().get("link_ok") is True, 20.0), f.logs()
+        f.fly(1.0)
+        reengage = time.time()
+        f.engage()
+        assert f.wait_state(("engaged",), 30.0), f.logs()
+        f.fly(150.0)
+        _stop(f.daemon)
+        _stop(f.sim)
+    finally:
+        f.stop()
+    slots = [ln for ln in f.slots() if ln["t_s"] > reengage and ln["state"] == "engaged"]
+    statuses = [ln["plan"]["status"] for ln in slots if "plan" in ln]
+    assert "rejoin" in statuses, sorted(set(statuses))
+    last_rejoin = max(ln["t_s"] for ln in slots if ln.get("plan", {}).get("status") == "rejoin")
+    assert last_rejoin - reengage <= 120.0, last_rejoin - reengage
+    # from 10 s after the hand-back to the SCA on: in the band (true distances)
+    share, n = _in_band(f, last_rejoin + 10.0, math.inf, states=("engaged",))
+    assert n >= 50 and share >= 0.9, (share, n)

@@ -421,6 +421,10 @@ _PLANNER_KEYS: dict[str, dict[str, dict[str, Any]]] = {
                              choices=POWER_MODES),
         "load_factor_bound": _rules("convex load-factor bound of the surrogate power",
                                     choices=LOAD_FACTOR_BOUNDS),
+        "method": _rules("sca = Algorithm 1 (the paper's SCA); nlp = the exact per-slot "
+                         "problem by CasADi + fatrop (pip install shadowwing[nlp]; "
+                         "docs/bench.md: its p95 latency is above the slot budget on 2 "
+                         "cores)", choices=("sca", "nlp")),
         "sca_tol": _rules("relative objective change that ends the SCA loop", gt=0),
         "sca_max_iter": _rules("SCA iterations per slot (1 = real-time iteration)", ge=1),
         "slack_penalty_dist_per_m": _rules("penalty per metre of distance-band slack", gt=0),
