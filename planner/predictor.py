@@ -108,6 +108,12 @@ class FilterTuning:
     duplicate_tol_s: float = 1e-6
     gate_prob: float = 1e-6  # chi-square tail probability of the outlier gate
     max_outliers: int = 5  # consecutive outliers that force a re-initialisation
+    # A manoeuvre, confirmed: re-initialise at the confirm_outliers-th consecutive outlier
+    # already when their innovations point the same way and grow (a turn or a stop the
+    # model did not expect), so a lone bad fix is still ignored; 0 = off (max_outliers
+    # alone)
+    confirm_outliers: int = 2
+    confirm_cos: float = 0.7  # "the same way": cosine between consecutive innovations
     max_variance_m2: float = 1e10  # any larger position variance counts as divergence
 
     def __post_init__(self) -> None:
@@ -122,6 +128,10 @@ class FilterTuning:
             raise SettingsError("predictor.mode_switch_prob and gate_prob must be in (0, 1)")
         if self.max_outliers < 1:
             raise SettingsError("predictor.max_outliers must be >= 1")
+        if self.confirm_outliers < 0 or self.confirm_outliers == 1:
+            raise SettingsError("predictor.confirm_outliers must be 0 (off) or >= 2")
+        if not -1.0 < self.confirm_cos < 1.0:
+            raise SettingsError("predictor.confirm_cos must be in (-1, 1)")
 
 
 # -- motion models -------------------------------------------------------------------
@@ -232,6 +242,7 @@ class KalmanPredictor:
         self._gate = {dim: float(chi2.ppf(1.0 - self.tuning.gate_prob, dim)) for dim in (3, 6)}
         self._last_t_s: float | None = None
         self._outliers = 0
+        self._innovations: list[np.ndarray] = []  # of the current run of outliers
         self._build()
 
     # subclass hooks
@@ -289,6 +300,7 @@ class KalmanPredictor:
         """Forget everything; the next valid observation initialises the filter."""
         self._last_t_s = None
         self._outliers = 0
+        self._innovations = []
         self._build()
 
     # step contract
@@ -326,12 +338,19 @@ class KalmanPredictor:
             if not math.isfinite(nis):
                 raise np.linalg.LinAlgError("non-finite innovation")
             if nis > self._gate[z.shape[0]]:
+                run = [*self._innovations, innovation[:3, 0].copy()]
                 self.__dict__.update(snapshot)
                 self._outliers += 1
+                self._innovations = run
                 if self._outliers >= tun.max_outliers:
                     self._initialise(obs)
                     return UpdateResult(UpdateStatus.RESET,
                                         f"{tun.max_outliers} consecutive outliers")
+                if self._confirmed(run):
+                    self._initialise(obs)
+                    return UpdateResult(UpdateStatus.RESET,
+                                        f"manoeuvre: {len(run)} consecutive outliers growing "
+                                        f"the same way")
                 return UpdateResult(UpdateStatus.OUTLIER,
                                     f"normalised innovation {nis:.1f} > gate "
                                     f"{self._gate[z.shape[0]]:.1f}")
@@ -346,7 +365,22 @@ class KalmanPredictor:
             return UpdateResult(UpdateStatus.RESET, f"filter diverged ({exc})")
         self._last_t_s = t
         self._outliers = 0
+        self._innovations = []
         return UpdateResult(UpdateStatus.ACCEPTED)
+
+    def _confirmed(self, run: list[np.ndarray]) -> bool:
+        """The last ``confirm_outliers`` position innovations point the same way and do
+        not shrink (by more than the noise, 20 %): the target is where the filter did not
+        expect it, and stays there or moves further off."""
+        n = self.tuning.confirm_outliers
+        if n < 2 or len(run) < n:
+            return False
+        last = run[-n:]
+        for a, b in zip(last, last[1:], strict=False):
+            na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+            if na <= 0.0 or nb < 0.8 * na or float(a @ b) < self.tuning.confirm_cos * na * nb:
+                return False
+        return True
 
     def forecast(self, t_s: float, slot_s: float, steps: int) -> TargetForecast:
         """Positions at t_s + k slot_s, k = 1..steps, with growing horizontal sigma."""
@@ -393,6 +427,7 @@ class KalmanPredictor:
         tun = self.tuning
         self._build()
         self._outliers = 0
+        self._innovations = []
         x = np.zeros((DIM_X, 1))
         x[_POS, 0] = pos
         p = np.zeros(DIM_X)

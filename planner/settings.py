@@ -478,6 +478,9 @@ class ForecastSettings:
     measurement_sigma_m: float = 0.5
     noise_sigma_m: float = 0.5
     max_outliers: int = 5  # imm / cv-kalman: consecutive gated-out fixes before a re-init
+    # imm / cv-kalman: re-init already at this many consecutive outliers growing the same
+    # way (a manoeuvre; planner/predictor.py FilterTuning); 0 = off
+    confirm_outliers: int = 2
 
     def __post_init__(self) -> None:
         _finite("forecast", self)
@@ -489,3 +492,7 @@ class ForecastSettings:
                 or not 1 <= self.max_outliers <= 100):
             raise SettingsError(f"forecast.max_outliers must be an integer in 1..100, "
                                 f"got {self.max_outliers!r}")
+        if (not isinstance(self.confirm_outliers, int) or isinstance(self.confirm_outliers, bool)
+                or self.confirm_outliers == 1 or not 0 <= self.confirm_outliers <= 100):
+            raise SettingsError(f"forecast.confirm_outliers must be 0 (off) or an integer in "
+                                f"2..100, got {self.confirm_outliers!r}")

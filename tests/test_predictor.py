@@ -11,13 +11,14 @@ from hypothesis import strategies as st
 
 from planner.predictor import (
     CvKalmanPredictor,
+    FilterTuning,
     ImmPredictor,
     PredictorError,
     TargetForecaster,
     UpdateStatus,
     make_predictor,
 )
-from planner.settings import ForecastSettings
+from planner.settings import ForecastSettings, SettingsError
 from planner.targets import TargetSpec, TargetTrajectory
 from planner.types import TargetObservation
 
@@ -157,7 +158,7 @@ def test_bad_observations_are_rejected_without_corrupting(kind):
 
 
 def test_repeated_outliers_and_gaps_reset_the_filter():
-    p = ImmPredictor()
+    p = ImmPredictor(FilterTuning(confirm_outliers=0))  # max_outliers alone
     traj = TargetTrajectory(TargetSpec(kind="linear"), 30.0)
     _feed(p, traj, 20)
     t = 19 * SLOT_S
@@ -290,5 +291,43 @@ def test_forecaster_counts_rejections_without_keeping_them():
                           Teleport(), 0)
     for k in range(40):
         fc.forecast(k * SLOT_S, SLOT_S, 5)
-    # the jump is gated as outliers until max_outliers forces a reset
-    assert fc.rejected == {UpdateStatus.OUTLIER: fc.predictor.tuning.max_outliers - 1}
+    # the jump is gated as an outlier once; the second fix there confirms it (same way,
+    # not shrinking) and the filter restarts on it
+    assert fc.rejected == {UpdateStatus.OUTLIER: fc.predictor.tuning.confirm_outliers - 1}
+
+
+def _settled_cv(confirm: int) -> tuple[CvKalmanPredictor, float]:
+    p = CvKalmanPredictor(FilterTuning(confirm_outliers=confirm))
+    traj = TargetTrajectory(TargetSpec(kind="linear", speed_m_s=10.0, heading_deg=90.0), 30.0)
+    _feed(p, traj, 25)
+    return p, 24 * SLOT_S
+
+
+def test_a_confirmed_manoeuvre_resets_at_the_second_outlier():
+    """The target stops dead and reverses (10 m/s east to 10 m/s west): the second
+    outlier growing the same way restarts the filter; with the check off it takes
+    max_outliers fixes."""
+    for confirm, expected in ((2, 2), (0, FilterTuning().max_outliers)):
+        p, t = _settled_cv(confirm)
+        x0 = 10.0 * t
+        statuses = []
+        for i in range(1, 8):
+            statuses.append(p.update(_obs(t + i * SLOT_S, (x0 - 10.0 * i * SLOT_S - 8.0,
+                                                          0.0, 100.0))).status)
+            if statuses[-1] is UpdateStatus.RESET:
+                break
+        assert statuses[-1] is UpdateStatus.RESET, statuses
+        assert len(statuses) == expected, statuses
+
+
+def test_a_lone_bad_fix_or_scattered_ones_do_not_reset():
+    p, t = _settled_cv(2)
+    x = lambda i: 10.0 * (t + i * SLOT_S)  # noqa: E731 - the true east position
+    lone = [p.update(_obs(t + SLOT_S, (x(1), 40.0, 100.0))).status,
+            p.update(_obs(t + 2 * SLOT_S, (x(2), 0.0, 100.0))).status]
+    assert lone == [UpdateStatus.OUTLIER, UpdateStatus.ACCEPTED]
+    scattered = [p.update(_obs(t + 3 * SLOT_S, (x(3), 40.0, 100.0))).status,
+                 p.update(_obs(t + 4 * SLOT_S, (x(4), -40.0, 100.0))).status]
+    assert scattered == [UpdateStatus.OUTLIER, UpdateStatus.OUTLIER]  # opposite ways
+    with pytest.raises(SettingsError, match="confirm_outliers"):
+        FilterTuning(confirm_outliers=1)

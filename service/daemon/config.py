@@ -236,6 +236,10 @@ class ZenohSection(_Checked):
     status_rate_hz: float = _key(5.0, "rate of `shadowwing/<vehicle_id>/status`", gt=0, le=50)
 
 
+def _check_confirm(v: int) -> str | None:
+    return None if v != 1 else "must be 0 (off) or at least 2 (1 would trust every bad fix)"
+
+
 def _check_lat(v: float | None) -> str | None:
     return None if v is None or -90 <= v <= 90 else f"must be in -90..90 degrees, got {v}"
 
@@ -300,6 +304,10 @@ class PredictorConfig(_Checked):
                              "re-initialises on the track (1 = at the first: reacts to a sharp "
                              "turn a slot after it, trusts a lone bad fix the same way)",
                              ge=1, le=100)
+    confirm_outliers: int = _key(2, "re-initialise already at this many consecutive "
+                                 "outliers whose innovations grow the same way (a turn or a "
+                                 "stop; a lone bad fix is still ignored); 0 = off",
+                                 ge=0, le=100, check=_check_confirm, check_doc="0 or 2..100")
 
 
 @dataclass(frozen=True)

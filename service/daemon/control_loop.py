@@ -143,7 +143,8 @@ class ControlLoop:
                                          planning_timeout_s=e.cold_start_timeout_s)
         self.predictor = make_predictor(cfg.predictor.kind, FilterTuning(
             max_age_s=max(cfg.tracks.max_age_s, 0.1) + 1.0,
-            max_outliers=cfg.predictor.max_outliers))
+            max_outliers=cfg.predictor.max_outliers,
+            confirm_outliers=cfg.predictor.confirm_outliers))
         self.stats = LoopStats()
         self.flavor: str | None = None
         self.home: Home | None = None
