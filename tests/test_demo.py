@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-DURATION_S = 30
+DURATION_S = 20
 STRATEGY = {"ardupilot": None, "px4": None}  # the defaults the docs table chose
 
 

@@ -331,3 +331,16 @@ def test_a_lone_bad_fix_or_scattered_ones_do_not_reset():
     assert scattered == [UpdateStatus.OUTLIER, UpdateStatus.OUTLIER]  # opposite ways
     with pytest.raises(SettingsError, match="confirm_outliers"):
         FilterTuning(confirm_outliers=1)
+
+
+def test_the_confirmed_gate_learns_of_the_built_in_manoeuvres_sooner():
+    """service/forecast_delay.py's measurement on the reversal: the confirmed gate's worst
+    lead-1 error is well below max_outliers alone and above the trust-every-fix gate."""
+    from service.forecast_delay import measure
+
+    alone = measure("manoeuvre-reverse", 5, 0)
+    confirmed = measure("manoeuvre-reverse", 5, 2)
+    eager = measure("manoeuvre-reverse", 1, 0)
+    assert confirmed["worst_m"]["1"] < 0.6 * alone["worst_m"]["1"], (alone, confirmed)
+    assert eager["worst_m"]["1"] <= confirmed["worst_m"]["1"]
+    assert confirmed["slots_lead1_over_2m"] < alone["slots_lead1_over_2m"]

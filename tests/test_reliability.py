@@ -1037,8 +1037,9 @@ def _check_soak(r: dict) -> None:
 
 
 def test_soak_short_with_random_faults(tmp_path):
-    """1 minute engaged under a random fault schedule (default suite; the 30 min soak is
-    in the slow set)."""
+    """1 minute engaged under a random fault schedule (default suite: two GPS glitches, a
+    track dropout, MAVLink corruption; the 30 min soak is in the slow set). Not shorter:
+    the dropout's 6 s of fallback must stay within the 15 % the check allows."""
     _check_soak(_soak(tmp_path, 60.0, seed=12))
 
 
