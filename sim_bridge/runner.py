@@ -19,6 +19,7 @@ import argparse
 import json
 import logging
 import math
+import os
 import signal
 import sys
 import threading
@@ -295,9 +296,14 @@ class SimHandle:
                "anchor": self.faults.schedule.anchor, "seed": self.faults.schedule.seed,
                "anchor_s": self.faults.anchor_s, "counts": self.faults.counts(),
                "events": self.faults.events}
+        # written beside and renamed over: a reader (a test, an operator's tail) never sees
+        # a half-written file (a test read an empty one while the sim rewrote it)
+        path = str(self.options.fault_log)
+        tmp = f"{path}.tmp"
         try:
-            with open(self.options.fault_log, "w", encoding="utf-8") as fh:
+            with open(tmp, "w", encoding="utf-8") as fh:
                 json.dump(doc, fh, indent=1)
+            os.replace(tmp, path)
         except OSError as exc:
             log.error("cannot write the fault log %s: %s", self.options.fault_log, exc)
 
