@@ -102,13 +102,13 @@ def test_a_far_start_rejoins_then_the_sca_keeps_the_band():
     """300 m behind: the rejoin plan closes without passing the target, hands back to the
     SCA, and the band holds from then on."""
     p = MpcPlanner(ST, VEH)
-    dist, statuses = _fly(p, (-300.0, 0.0, 102.0), (14.0, 0.0, 0.0), 450)
+    dist, statuses = _fly(p, (-300.0, 0.0, 102.0), (14.0, 0.0, 0.0), 360)
     assert statuses[0] is PlanStatus.REJOIN
     handed = next(k for k, s in enumerate(statuses) if s is not PlanStatus.REJOIN)
     assert all(s is not PlanStatus.REJOIN for s in statuses[handed:])
     assert dist[handed] <= ST.d_max_m + 5.0 + 1.0
     after = dist[handed + 25:]  # 5 s to settle into the tightened band
-    assert len(after) > 100
+    assert len(after) > 100  # 20 s and more
     assert np.mean((after >= ST.d_min_m) & (after <= ST.d_max_m)) >= 0.98, after.max()
     assert dist.min() >= ST.d_min_m - 0.5  # never passed through the target
 

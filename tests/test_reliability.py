@@ -787,10 +787,11 @@ def _track_load(f: Flight, bus: TrackBus, seconds: float) -> dict:
 
 
 @pytest.fixture(scope="module")
-def flood_flight(tmp_path_factory):
+def flood_flight(tmp_path_factory, request):
     """PX4 flavour; first 15 s of track load (10x the rate on the daemon's key, three
-    other targets on theirs), then a hostile peer floods the track key (about 600 bad
-    samples/s, 60x the target's rate) for 20 s of engaged flight."""
+    other targets on theirs: only when the slow set runs, whose test judges it), then a
+    hostile peer floods the track key (about 600 bad samples/s, 60x the target's rate)
+    for 20 s of engaged flight."""
     f = Flight(tmp_path_factory.mktemp("flood"), flavor="px4")
     facts: dict = {"flight": f}
     bus = TrackBus(f.hub.session)
@@ -798,9 +799,10 @@ def flood_flight(tmp_path_factory):
         f.start()
         assert f.wait_state(("engaged",), 90.0), f.logs()
         f.fly(5.0)
-        facts["load"] = _track_load(f, bus, 15.0)
+        if any(i.name.startswith("test_track_load_10x") for i in request.session.items):
+            facts["load"] = _track_load(f, bus, 15.0)
+            f.fly(2.0)
         facts["bus"] = bus
-        f.fly(2.0)
         rng = np.random.default_rng(3)
         facts["flood_from"] = time.time()
         sent = 0
