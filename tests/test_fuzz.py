@@ -31,7 +31,11 @@ from wire.telemetry import REJECT_REASONS
 from wire.tracks import MAX_PAYLOAD_BYTES, TrackError, decode_track, encode_track
 
 NOW = 1_800_000_000.0
-PER_INPUT_S = 0.05  # bounded time per message / document (measured max is ~ 2 ms)
+# a hang check, not a speed target: no input may stall the decoder or the loader (a
+# quadratic parse, a decompression bomb). A decode takes about 2 ms; the bound is far
+# above it because the machines are shared (one input of a full run, 2026-12-17, took
+# 0.21 s while the suite's flights ran beside it).
+PER_INPUT_S = 1.0
 FUZZ = settings(max_examples=400, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
