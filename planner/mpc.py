@@ -215,14 +215,10 @@ class MpcPlanner:
             return None
         self._previous = plan.accel_m_s2.copy()
         self._previous_plan = plan
-        b = np.asarray(forecast.position_m, float)
-        dist = np.linalg.norm(plan.position_m[1:] - b, axis=1)
-        worst = float(np.max(np.maximum.reduce([np.zeros_like(dist),
-                                                dist - (st.d_max_m - margin),
-                                                (st.d_min_m + margin) - dist])))
-        gap = float(np.linalg.norm(np.asarray(state.position_m, float) - b[0]))
         return PlanResult(status=PlanStatus.REJOIN, plan=plan, objective_j=score.objective_j,
                           energy_j=score.energy_j, disguise_m2=score.disguise_m2, iterations=0,
                           solve_time_s=time.perf_counter() - t_start, solver_time_s=0.0,
-                          slack_dist_m=worst, slack_energy_j=score.slack_energy_j,
-                          message=f"rejoining the band: {gap:.0f} m from the target")
+                          slack_dist_m=score.slack_dist_max_m,
+                          slack_energy_j=score.slack_energy_j,
+                          message=f"rejoining the band: {self.rejoin.distance_m:.0f} m from "
+                                  f"the target")

@@ -111,7 +111,10 @@ def rejoin_plan(q0: np.ndarray, v0: np.ndarray, forecast: TargetForecast,
         u = v / s if s > 1e-6 else np.array([1.0, 0.0, 0.0])
         along = float(dv @ u)
         perp = dv - along * u
-        a_along = float(np.clip(along / TAU_S, -tuning.brake_m_s2, a_max))
+        # the speed channel first (a turn at the full bound must not leave the speed to
+        # whatever the autopilot's airspeed loop drifts to), the turn gets the rest
+        a_along = float(np.clip(along / TAU_S, -min(tuning.brake_m_s2, 0.5 * a_max),
+                                0.5 * a_max))
         a_perp = perp / TAU_S
         p_norm = float(np.linalg.norm(a_perp))
         if along < 0 and float(v_des @ v) < 0:  # turning back: turn at the full bound
@@ -121,9 +124,6 @@ def rejoin_plan(q0: np.ndarray, v0: np.ndarray, forecast: TargetForecast,
                 a_perp = perp
             a_perp = a_perp / p_norm * a_max
             p_norm = a_max
-        # the speed channel first (a turn at the full bound must not leave the speed to
-        # whatever the autopilot's airspeed loop drifts to), the turn gets the rest
-        a_along = float(np.clip(a_along, -0.5 * a_max, 0.5 * a_max))
         room = np.sqrt(max(a_max**2 - a_along**2, 0.0))
         if p_norm > room:
             a_perp = a_perp * (room / p_norm)
@@ -143,14 +143,17 @@ class RejoinGate:
         self.settings = settings
         self.tuning = tuning
         self.active = False
+        self.distance_m = float("nan")  # to the target at the last update
 
     def reset(self) -> None:
         self.active = False
+        self.distance_m = float("nan")
 
     def update(self, q0: np.ndarray, v0: np.ndarray, forecast: TargetForecast) -> bool:
         st, tu = self.settings, self.tuning
         d, rel = distance_and_closing(np.asarray(q0, float), np.asarray(v0, float), forecast,
                                       st.slot_s)
+        self.distance_m = d
         if not self.active and d > st.d_max_m + tu.enter_m:
             self.active = True
         elif self.active and d <= st.d_max_m + tu.exit_m and rel <= tu.exit_speed_m_s:

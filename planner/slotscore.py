@@ -27,6 +27,7 @@ class SlotScore:
     slack_dist_m: float  # sum of the distance-band slack
     slack_energy_j: float  # reserve slack
     violation: float  # worst violation of a hard bound (m/s, m/s^2, m, sine): 0 = feasible
+    slack_dist_max_m: float = 0.0  # the largest per-slot distance-band slack
 
     def feasible(self, tol: float = 1e-6) -> bool:
         return self.violation <= tol
@@ -73,4 +74,4 @@ def score_plan(plan: Plan, state: MonitorState, forecast: TargetForecast,
             -v[1:, 2] - af.sin_dive_max * speed, st.z_min_m - q[1:, 2], q[1:, 2] - st.z_max_m]
     violation = float(max(0.0, max(float(np.max(x)) for x in viol)))
     return SlotScore(float(objective), energy, disguise, float(np.sum(slack_d)), slack_e,
-                     violation)
+                     violation, slack_dist_max_m=float(np.max(slack_d)))

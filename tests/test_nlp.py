@@ -177,7 +177,7 @@ def test_the_daemon_config_key_selects_the_nlp_planner_in_the_worker():
     """`[planner] method = "nlp"` in a daemon config reaches the planning worker: it builds
     the NLP planner and a request comes back as an NLP plan that keeps the exact bounds."""
     from service.daemon import planner_worker as pw
-    from service.daemon.config import config_from_mapping
+    from service.daemon.config import ConfigError, config_from_mapping
 
     cfg = config_from_mapping({"planner": {"method": "nlp", "horizon": L}})
     assert cfg.planner.method == "nlp"
@@ -195,5 +195,5 @@ def test_the_daemon_config_key_selects_the_nlp_planner_in_the_worker():
     assert warm.result is not None and warm.result.status is not PlanStatus.FALLBACK, warm
     assert _exact_violation(warm.result.plan, cfg.planner, cfg.vehicle) <= 1e-6
     pw._PLANNER = None
-    with pytest.raises(Exception, match="method"):
+    with pytest.raises(ConfigError, match="method"):
         config_from_mapping({"planner": {"method": "ipopt"}})
