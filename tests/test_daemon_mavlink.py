@@ -35,6 +35,7 @@ from service.daemon.commands import (  # noqa: E402
 )
 from service.daemon.mavlink_io import (  # noqa: E402
     ENVELOPE_PARAMS,
+    HEARTBEAT_TIMEOUT_FACTOR,
     MavlinkIO,
     MavlinkIOError,
     attitude_type_mask,
@@ -389,6 +390,46 @@ def test_link_loss_and_recovery_on_the_same_port():
             assert stats["home_requests"] >= 2
             t_before = io.state().t_s
             assert wait_for(io, lambda: io.state().t_s > t_before)
+
+
+def test_the_link_lives_on_telemetry_and_dies_without_heartbeats():
+    """Lost heartbeats alone (a noisy radio) do not drop a link whose streams still
+    arrive, for up to HEARTBEAT_TIMEOUT_FACTOR x link_timeout_s; silence drops it after
+    link_timeout_s."""
+    port = free_port()
+    timeout_s = 1.0
+    with running_io(f"udpin:127.0.0.1:{port}", link_timeout_s=timeout_s) as io:
+        ap = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                        source_component=1)
+        try:
+            ap.mav.heartbeat_send(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                  0, 0, 0)
+            assert wait_for(io, lambda: io.link_ok, timeout=2.0)
+            last_beat = time.monotonic()
+            alive = []
+            while time.monotonic() - last_beat < HEARTBEAT_TIMEOUT_FACTOR * timeout_s + 0.5:
+                ap.mav.attitude_send(0, 0.1, 0.0, 1.0, 0.0, 0.0, 0.0)
+                io.report_healthy()
+                time.sleep(0.1)
+                alive.append((time.monotonic() - last_beat, io.link_ok))
+            up = [dt for dt, ok in alive if ok]
+            down = [dt for dt, ok in alive if not ok]
+            # up well past link_timeout_s on ATTITUDE alone, down once the heartbeat is
+            # 2 x link_timeout_s old, and it stays down
+            assert max(up) > 1.5 * timeout_s and min(down) >= 1.5 * timeout_s, alive
+            assert min(down) <= HEARTBEAT_TIMEOUT_FACTOR * timeout_s + 0.3, alive
+            assert max(up) < min(down), alive
+            assert wait_for(io, lambda: io.stats()["link_losses"] == 1, timeout=1.0)
+            # a heartbeat brings it back; then silence drops it after link_timeout_s
+            ap.mav.heartbeat_send(mav.MAV_TYPE_FIXED_WING, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                  0, 0, 0)
+            assert wait_for(io, lambda: io.link_ok, timeout=2.0)
+            quiet = time.monotonic()
+            assert wait_for(io, lambda: not io.link_ok, timeout=3.0)
+            assert 0.8 * timeout_s <= time.monotonic() - quiet <= timeout_s + 0.5
+            assert wait_for(io, lambda: io.stats()["link_losses"] == 2, timeout=1.0)
+        finally:
+            ap.close()
 
 
 def test_tcp_link_reopens_with_backoff():

@@ -512,9 +512,9 @@ def test_packet_loss_corruption_and_gps_glitch_keep_the_flight_safe(link_flight)
     anchor = f.anchor_unix_s()
     mav = f.footer()["mavlink"]
     counts = f.fault_log()["counts"]
-    # 10 % of the frames lost, 10 % corrupted: link_timeout_s (3 s, three autopilot
-    # heartbeats) rides through; 30 % corruption lost the link in a trial run (three
-    # heartbeats in a row), which is the supervision doing its job, not a failure
+    # 10 % of the frames lost, 10 % corrupted, line noise at 20 Hz: the link rides
+    # through (any frame from the autopilot within link_timeout_s, a HEARTBEAT within
+    # twice that; the parser resynchronises behind false starts)
     assert counts["mavlink-loss:frames_out"] > 10 and counts["mavlink-corrupt:frames"] > 10
     assert mav["bad_data"] >= counts["mavlink-corrupt:frames"] // 2, (mav, counts)
     # engaged through loss, corruption and the glitch (one link loss only: the cut)

@@ -212,7 +212,8 @@ class MavlinkConfig(_Checked):
                                  "bytes, 64 hex digits or a passphrase); empty = "
                                  "unsigned link")
     link_timeout_s: float = _key(3.0, "the link counts as lost after this long without a "
-                                 "HEARTBEAT from the autopilot", gt=0, le=60)
+                                 "frame from the autopilot, or twice this long without "
+                                 "its HEARTBEAT", gt=0, le=60)
     telemetry_rate_hz: float = _key(10.0, "rate requested with SET_MESSAGE_INTERVAL for "
                                     "GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE",
                                     gt=0, le=50)

@@ -37,6 +37,16 @@ Envelope parameters use the current names (ArduPlane 4.5+: AIRSPEED_MIN, ROLL_LI
 PTCH_LIM_MAX_DEG ...; older firmware called them ARSPD_FBW_MIN, LIM_ROLL_CD,
 LIM_PITCH_MAX in centidegrees and does not answer the new names): a parameter the
 autopilot does not answer stays in ``params_missing()`` and is asked again every 10 s.
+
+Link supervision: the link comes up on the autopilot's first HEARTBEAT and counts as
+lost after ``link_timeout_s`` without any accepted frame from the autopilot, or after
+``HEARTBEAT_TIMEOUT_FACTOR`` x ``link_timeout_s`` without a HEARTBEAT (the mode is then
+unknown). The parser resynchronises inside a rejected frame (wire.mavlink2's
+``RescanningMAVLink``). Both matter on a noisy radio: with the simulator's
+``mavlink-corrupt`` fault (10 % of frames flipped, random bytes at 20 Hz) pymavlink's own
+parser lost 30 % of the heartbeats and the rescanning one 12 %, so a heartbeat-only 3 s
+timeout dropped a link whose position, attitude and airspeed streams were still
+arriving (the 1-minute soak, seed 12, 2026-12-17).
 """
 
 from __future__ import annotations
@@ -95,6 +105,7 @@ AUTOPILOT_FLAVOR = {mav.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", mav.MAV_AUTOPI
 UDP_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:")
 NETWORK_PREFIXES = UDP_PREFIXES + ("tcp:", "tcpin:")
 
+HEARTBEAT_TIMEOUT_FACTOR = 2.0  # no HEARTBEAT for this x link_timeout_s: link lost
 HEALTHY_WINDOW_S = 1.5  # a report_healthy() older than this stops our heartbeat
 HEARTBEAT_PERIOD_S = 1.0
 VELOCITY_FRESH_S = 1.0  # LOCAL_POSITION_NED velocity is used while younger than this
@@ -274,6 +285,7 @@ class MavlinkIO:
         self._healthy_t: float | None = None
         # link
         self._last_hb: float | None = None
+        self._last_rx: float | None = None  # the last accepted frame from the autopilot
         self._link_up = False
         self._session_t = 0.0
         self._flavor: str | None = self._forced_flavor
@@ -426,7 +438,7 @@ class MavlinkIO:
             kwargs["retries"] = 0  # one attempt; our own backoff does the rest
         if not self.device.startswith(NETWORK_PREFIXES):
             kwargs["baud"] = self.baud
-        conn = mavlink2.connect(self.device, **kwargs)
+        conn = mavlink2.connect(self.device, rescan=True, **kwargs)
         if self._signing_key is not None:
             conn.setup_signing(self._signing_key, sign_outgoing=True,
                                allow_unsigned_callback=lambda _mav, _msg_id: False)
@@ -533,8 +545,9 @@ class MavlinkIO:
 
     # -- supervision ----------------------------------------------------------------
     def _link_alive(self, now: float) -> bool:
-        return (self._link_up and self._last_hb is not None
-                and now - self._last_hb < self.link_timeout_s)
+        return (self._link_up and self._last_hb is not None and self._last_rx is not None
+                and now - self._last_rx < self.link_timeout_s
+                and now - self._last_hb < HEARTBEAT_TIMEOUT_FACTOR * self.link_timeout_s)
 
     def _housekeeping(self) -> None:
         with self._lock:
@@ -542,7 +555,12 @@ class MavlinkIO:
             if self._link_up and not self._link_alive(now):
                 self._link_up = False
                 self._stats["link_losses"] += 1
-                log.warning("MAVLink link lost (no heartbeat for %.1f s)", self.link_timeout_s)
+                if now - self._last_rx >= self.link_timeout_s:
+                    log.warning("MAVLink link lost (nothing from the autopilot for %.1f s)",
+                                self.link_timeout_s)
+                else:
+                    log.warning("MAVLink link lost (no heartbeat for %.1f s)",
+                                HEARTBEAT_TIMEOUT_FACTOR * self.link_timeout_s)
                 if self._reopenable() and self._conn is not None:
                     self._close()
                     self._reopen_tries = 0
@@ -643,6 +661,7 @@ class MavlinkIO:
             return
         self._stats["received"] += 1
         now = self.clock()
+        self._last_rx = now
         if getattr(self, "_on_" + mtype.lower())(msg, now) is False:
             self._stats["rejected"] += 1
             return
