@@ -50,10 +50,13 @@ HOVER_SPEED_M_S = 1.0  # below this the target is taken to hover
 # how late a manoeuvre shows in the forecast: the branches share the main plan's
 # accelerations over this time
 DETECTION_DELAY_S = 0.4
-# the branches' band: [d_min, BRANCH_REACH d_max] (a branch is a recovery, allowed to
-# stretch the band this far), its slack penalised at BRANCH_PENALTY_SHARE of the main
-# band's per metre and slot (the main plan's band comes first)
-BRANCH_REACH = 1.2
+# the branches' band: [d_min, BRANCH_REACH d_max], its slack penalised at
+# BRANCH_PENALTY_SHARE of the main band's per metre and slot (the main plan's band comes
+# first). 1.0: a branch keeps the band itself. Measured 2026-12-17 (docs/manoeuvres.md,
+# no time budget, forecast seeds 0-3): stop-and-go in band 96.4 % of the slots (worst
+# seed 91.5 %, worst distance 1.08 d_max) against 88.8 % (83.5 %, 1.25 d_max) with the
+# former 1.2, which let every branch plan a recovery out to 1.2 d_max
+BRANCH_REACH = 1.0
 BRANCH_PENALTY_SHARE = 0.25
 BRANCH_STEP_SLOTS = 2  # a branch's acceleration is held this many slots after the shared ones
 # At its end a branch should fly its target's velocity (within BRANCH_MATCH_TOL_M_S;

@@ -2,7 +2,7 @@
 model, the true target) for each scenario, forecast and robust band, one at a time.
 
     nice -n 19 python -m service.manoeuvre_report [--quick] [--only NAME]
-        [--time-budget S] [--json FILE]
+        [--time-budget S] [--seeds N] [--json FILE]
 
 Columns: scenario, forecast kind, robust band, in-band share of the slots (3-D distance
 to the true target inside [d_min, d_max]), worst distance (and as a multiple of d_max),
@@ -133,6 +133,40 @@ def markdown(row: dict[str, object]) -> str:
             f"{row['latency_p95_ms']:.0f} | {row['fallbacks']} |")
 
 
+# the bar of issue 14 (docs/manoeuvres.md): in band in this share of the slots, and
+# never further than this many d_max from the true target
+BAR_IN_BAND = 0.98
+BAR_WORST_OVER_D_MAX = 1.2
+
+
+def seed_spread(name: str, seeds: int, budget_s: float | None = None) -> dict[str, object]:
+    """One built-in as shipped (its own forecast and robust band) over forecast seeds
+    0..seeds-1: the per-seed rows, their mean / worst, and the bar's verdict (every seed
+    must meet it)."""
+    base = _budget(load_scenario(name), budget_s)
+    per_seed = [fly(dataclasses.replace(base, seed=seed)) for seed in range(seeds)]
+    in_band = [float(r["in_band"]) for r in per_seed]
+    worst = [float(r["worst_over_d_max"]) for r in per_seed]
+    meets = min(in_band) >= BAR_IN_BAND and max(worst) <= BAR_WORST_OVER_D_MAX
+    return {"scenario": name, "forecast": base.forecast.kind.value,
+            "robust_band": base.planner.robust_band.value, "seeds": seeds,
+            "in_band_mean": float(np.mean(in_band)), "in_band_min": min(in_band),
+            "worst_over_d_max_max": max(worst),
+            "closest_m_min": min(float(r["closest_m"]) for r in per_seed),
+            "energy_J_mean": float(np.mean([r["energy_J"] for r in per_seed])),
+            "disguise_m2_mean": float(np.mean([r["disguise_m2"] for r in per_seed])),
+            "bar": "met" if meets else "not met", "per_seed": per_seed}
+
+
+def seed_markdown(row: dict[str, object]) -> str:
+    seeds = ", ".join(f"{100 * r['in_band']:.1f}" for r in row["per_seed"])
+    return (f"| {row['scenario']} | {row['forecast']}, {row['robust_band']} | {row['seeds']} | "
+            f"{100 * row['in_band_mean']:.1f} % ({seeds}) | "
+            f"{100 * row['in_band_min']:.1f} % | {row['worst_over_d_max_max']:.2f} d_max | "
+            f"{row['closest_m_min']:.1f} m | {row['energy_J_mean']:.0f} | "
+            f"{row['disguise_m2_mean']:.4g} | {row['bar']} |")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one short mission per band")
@@ -143,7 +177,28 @@ def main(argv: list[str] | None = None) -> int:
                         help="per-slot planning budget for every row, s (0 = no deadline: "
                         "the same plans whatever the machine's load); default: each "
                         "scenario's own")
+    parser.add_argument("--seeds", type=int, metavar="N",
+                        help="instead of the table: each manoeuvre built-in as shipped over "
+                        "forecast seeds 0..N-1, with the bar's verdict")
     args = parser.parse_args(argv)
+    if args.seeds is not None:
+        if args.seeds < 1:
+            parser.error("--seeds must be >= 1")
+        print("| built-in | forecast, band | seeds | in band, mean (per seed) | in band, "
+              "worst seed | worst distance | closest | energy, J (mean) | disguise, m^2 "
+              f"(mean) | bar (>= {100 * BAR_IN_BAND:.0f} %, <= {BAR_WORST_OVER_D_MAX} "
+              "d_max, every seed) |")
+        print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+        out = []
+        for name in MANOEUVRE:
+            if args.only and name != args.only:
+                continue
+            out.append(seed_spread(name, args.seeds, args.time_budget))
+            print(seed_markdown(out[-1]), flush=True)
+        if args.json:
+            with open(args.json, "w", encoding="utf-8") as fh:
+                json.dump(out, fh, indent=1)
+        return 0
     print("| scenario | forecast | robust band | in band | worst distance | closest | "
           "energy, J | disguise, m^2 | plan p95, ms | fallbacks |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")

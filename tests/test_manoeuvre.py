@@ -12,6 +12,7 @@ import pytest
 
 from planner.contingency import (
     BRANCH_COUNT,
+    BRANCH_REACH,
     HOVER_TURNS_DEG,
     MANOEUVRE_HOLD_SLOTS,
     MOVING_TURNS_DEG,
@@ -347,7 +348,7 @@ def test_contingency_branches_start_from_the_main_plan() -> None:
         pos = np.vstack([main_q[:n_s], q]) + q0
         dist = np.linalg.norm(pos - br.targets_m[j], axis=1)
         slack = sub._direct.value(b.s)
-        assert np.all(dist <= 1.2 * st.d_max_m + slack + 1e-4)
+        assert np.all(dist <= BRANCH_REACH * st.d_max_m + slack + 1e-4)
         assert np.all(dist >= st.d_min_m - slack - 1e-4)
     # branch 0: the target turned left (north) at its speed
     p0 = fc.position_m[0, :2] - np.array([10.0, 0.0]) * st.slot_s
@@ -423,3 +424,27 @@ def test_contingency_planner_steps_late_and_resets() -> None:
     assert late.ok and np.all(np.isfinite(late.plan.position_m))
     planner.reset()
     assert planner.sub.branches._ref_accel is None
+
+
+def test_seed_spread_verdict_needs_every_seed(monkeypatch) -> None:
+    """The bar's verdict of ``--seeds`` is computed from the per-seed rows: one seed
+    under 98 % in band, or one beyond 1.2 d_max, and it is "not met"."""
+    from service import manoeuvre_report as report
+
+    def rows_of(values):
+        it = iter(values)
+
+        def fake_fly(scenario):
+            in_band, worst = next(it)
+            return {"in_band": in_band, "worst_over_d_max": worst, "closest_m": 12.0,
+                    "energy_J": 100.0, "disguise_m2": 10.0}
+        return fake_fly
+
+    monkeypatch.setattr(report, "fly", rows_of([(0.99, 1.0), (1.0, 1.1)]))
+    good = report.seed_spread("manoeuvre-stop-go", 2)
+    assert good["bar"] == "met" and good["in_band_min"] == 0.99
+    monkeypatch.setattr(report, "fly", rows_of([(0.99, 1.0), (0.97, 1.1)]))
+    assert report.seed_spread("manoeuvre-stop-go", 2)["bar"] == "not met"
+    monkeypatch.setattr(report, "fly", rows_of([(0.99, 1.0), (1.0, 1.21)]))
+    row = report.seed_spread("manoeuvre-stop-go", 2)
+    assert row["bar"] == "not met" and "99.0, 100.0" in report.seed_markdown(row)
