@@ -29,6 +29,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 DIALECT = "ardupilotmega"
 BAD_PREFIX = "Bad prefix"  # pymavlink's reason for bytes before a start marker
 BAD_HEADER = "Bad header"
+MAX_PLAUSIBLE_MSG_ID = 1 << 16
 
 
 class RescanningMAVLink(mavlink.MAVLink):
@@ -39,9 +40,10 @@ class RescanningMAVLink(mavlink.MAVLink):
     do not check out, drops the whole frame: a stray 0xFD or 0xFE in line noise swallows up
     to 280 bytes of the good frames behind it, and the parser first waits for all of them.
     The C library's parser (ArduPilot's, PX4's) does the same. Here
-    - a start whose header cannot be a frame of the dialect (unknown message id, a payload
-      longer than the message's, unknown incompatibility flags) is dropped at once, one
-      byte, without waiting for the length it claims;
+    - a start whose header cannot be a frame (unknown incompatibility flags, or a
+      payload longer than its message's) is dropped at once, one byte, without waiting
+      for the length it claims; a MAVLink 2 id outside the dialect but below 2^16 is
+      passed on as pymavlink does (UNKNOWN_<id>, no CRC to check it by);
     - a frame rejected whole (CRC, signature) gives back all its bytes but the first, and
       the scan goes on from there, so frames hidden behind a false start are still read.
     The CRC (with CRC_EXTRA) still decides what is a frame.
@@ -51,19 +53,26 @@ class RescanningMAVLink(mavlink.MAVLink):
     random bytes at 20 Hz), 10 seeds, 2026-12-17: pymavlink's parser read 69.5 % of the
     heartbeats, with a 3-6 s gap in every seed, and 74.5 % of all frames; this one read
     91.0 % of the heartbeats (the 10 % flipped frames are the floor), with gaps of at most
-    3 s, and 90.2 % of all frames (tests/test_mavlink2.py measures it again).
+    3 s, and 90.5 % of all frames (tests/test_mavlink2.py measures it again).
     """
 
     def _plausible_header(self, i: int) -> bool:
         buf = self.buf
-        if buf[i] == mavlink.PROTOCOL_MARKER_V2:
+        v2 = buf[i] == mavlink.PROTOCOL_MARKER_V2
+        if v2:
             if buf[i + 2] & ~mavlink.MAVLINK_IFLAG_SIGNED:
                 return False
             msg_id = buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16
         else:
             msg_id = buf[i + 5]
         cls = mavlink.mavlink_map.get(msg_id)
-        return cls is not None and buf[i + 1] <= cls.unpacker.size
+        if cls is None:
+            # an id outside the dialect may be a newer message: pymavlink passes it on
+            # unchecked (UNKNOWN_<id>), and so does this parser for MAVLink 2 ids below
+            # 2^16 (no dialect that pymavlink 2.4.50 ships has one above 60053). Newer
+            # messages are never MAVLink 1 frames: an unknown id there is line noise.
+            return v2 and msg_id < MAX_PLAUSIBLE_MSG_ID
+        return buf[i + 1] <= cls.unpacker.size
 
     def _MAVLink__parse_char_legacy(self):  # the base class's name-mangled parser
         start = self.buf_index
