@@ -58,6 +58,12 @@ DETECTION_DELAY_S = 0.4
 # former 1.2, which let every branch plan a recovery out to 1.2 d_max
 BRANCH_REACH = 1.0
 BRANCH_PENALTY_SHARE = 0.25
+# ... and its slack under d_min (the monitor too close to a target that turned towards
+# it: a collision risk, not a lost view) at BRANCH_CLOSE_PENALTY_SHARE of it. Measured
+# 2026-12-17 (docs/manoeuvres.md, seeds 0-4, no deadline): with 4 the reversal's
+# closest approach was 8.2 m (d_min 10 m) instead of 2.6 m with one slack for both
+# edges at 0.25, and stop-and-go's in-band share rose from 93.8 % to 96.2 % (mean)
+BRANCH_CLOSE_PENALTY_SHARE = 4.0
 BRANCH_STEP_SLOTS = 2  # a branch's acceleration is held this many slots after the shared ones
 # At its end a branch should fly its target's velocity (within BRANCH_MATCH_TOL_M_S;
 # a stopped target: within the monitor's v_min + BRANCH_MATCH_TOL_M_S, a loiter), so it
@@ -134,7 +140,8 @@ class _Branch:
     A: cp.Variable  # coarse accelerations after the shared slots
     V: cp.Variable  # velocities at the coarse nodes
     Q: cp.Variable  # positions at the coarse nodes (relative to q0)
-    s: cp.Variable  # band slack: the shared slots, then the coarse nodes
+    s: cp.Variable  # slack over d_max: the shared slots, then the coarse nodes
+    s_lo: cp.Variable  # slack under d_min, same rows
     B: cp.Parameter  # the branch's target at the shared slots and the coarse nodes
     N: cp.Parameter  # lower-edge tangent normals, same rows
     nb: cp.Parameter
@@ -171,13 +178,14 @@ class Branches:
         q_s = cp.reshape(sub.Q[n_s - 1], (1, 3), order="C")  # main plan after n_s slots
         v_s = cp.reshape(sub.V[n_s - 1], (1, 3), order="C")
         self.branches: list[_Branch] = []
-        slack_terms, match_terms = [], []
+        slack_terms, close_terms, match_terms = [], [], []
         d_hi = BRANCH_REACH * st.d_max_m - EDGE
         for j in range(BRANCH_COUNT):
             A = cp.Variable((n_c, 3), name=f"br{j}_a")
             V = cp.Variable((n_c, 3), name=f"br{j}_v")
             Q = cp.Variable((n_c, 3), name=f"br{j}_q")
             s = cp.Variable(rows, nonneg=True, name=f"br{j}_s")
+            s_lo = cp.Variable(rows, nonneg=True, name=f"br{j}_slo")
             B = cp.Parameter((rows, 3), name=f"br{j}_b")
             N = cp.Parameter((rows, 3), name=f"br{j}_n")
             nb = cp.Parameter(rows, name=f"br{j}_nb")
@@ -188,7 +196,7 @@ class Branches:
                      cp.norm(A, 2, axis=1) <= a_max - 0.1 * EDGE,
                      cp.norm(V, 2, axis=1) <= v_max - EDGE,
                      cp.norm(pos - B, 2, axis=1) <= d_hi + s,
-                     cp.sum(cp.multiply(N, pos), axis=1) - nb >= st.d_min_m + EDGE - s,
+                     cp.sum(cp.multiply(N, pos), axis=1) - nb >= st.d_min_m + EDGE - s_lo,
                      Q[:, 2] >= sub.zmin, Q[:, 2] <= sub.zmax]
             U = None
             if self.fixed_wing:
@@ -199,12 +207,14 @@ class Branches:
                          -V[:, 2] <= (af.sin_dive_max - 0.1 * EDGE) * gamma]
             v_end = cp.Parameter(3, name=f"br{j}_vend")
             tol = cp.Parameter(nonneg=True, name=f"br{j}_tol")
-            self.branches.append(_Branch(A, V, Q, s, B, N, nb, U, v_end, tol))
+            self.branches.append(_Branch(A, V, Q, s, s_lo, B, N, nb, U, v_end, tol))
             slack_terms.append(cp.sum(s))
+            close_terms.append(cp.sum(s_lo))
             match_terms.append(cp.pos(cp.norm(V[-1] - v_end, 2) - tol))
         self.v_min = af.v_min_m_s if self.fixed_wing else 0.0
         # in objective units (J) once multiplied by the band's slack penalty (problem.py)
         self.slack_sum = (BRANCH_PENALTY_SHARE * cp.sum(cp.hstack(slack_terms))
+                          + BRANCH_CLOSE_PENALTY_SHARE * cp.sum(cp.hstack(close_terms))
                           + MAIN_NEAR_EXTRA * cp.sum(sub.s_d[:H])
                           + (BRANCH_MATCH_PENALTY_J_PER_M_S / st.slack_penalty_dist_per_m)
                           * cp.sum(cp.hstack(match_terms)))

@@ -347,9 +347,10 @@ def test_contingency_branches_start_from_the_main_plan() -> None:
         # the band about the branch's own target (slack counted)
         pos = np.vstack([main_q[:n_s], q]) + q0
         dist = np.linalg.norm(pos - br.targets_m[j], axis=1)
-        slack = sub._direct.value(b.s)
-        assert np.all(dist <= BRANCH_REACH * st.d_max_m + slack + 1e-4)
-        assert np.all(dist >= st.d_min_m - slack - 1e-4)
+        over, under = sub._direct.value(b.s), sub._direct.value(b.s_lo)
+        assert np.all(over >= -1e-7) and np.all(under >= -1e-7)
+        assert np.all(dist <= BRANCH_REACH * st.d_max_m + over + 1e-4)
+        assert np.all(dist >= st.d_min_m - under - 1e-4)
     # branch 0: the target turned left (north) at its speed
     p0 = fc.position_m[0, :2] - np.array([10.0, 0.0]) * st.slot_s
     lead = st.slot_s * br.lead_slots
