@@ -133,6 +133,30 @@ def test_reference_ahead_gives_more_airspeed():
     assert speeds[0.0] == pytest.approx(18.0)
 
 
+@pytest.mark.parametrize("flavor,strategy", [("ardupilot", "attitude"), ("px4", "attitude")])
+def test_a_state_received_earlier_is_carried_to_the_command_time(flavor, strategy):
+    """An aircraft flying exactly on the reference, whose state arrived 0.2 s before
+    the command: the laws see it on the reference (no along-track error, so the plan's
+    own speed and no roll), not 3.6 m behind."""
+    ref = straight_ref()
+    now = 10.0
+    late = state_at(n=18.0 * (now - 0.2), t=now - 0.2)
+    fresh = state_at(n=18.0 * now, t=now)
+    out = {}
+    for name, state in (("late", late), ("fresh", fresh)):
+        a = make_adapter(flavor, strategy)
+        out[name] = a.step(now, state, ref, ENV)
+    for kind in (ChangeSpeed, AttitudeTarget):
+        got, want = first(out["late"], kind), first(out["fresh"], kind)
+        if want is not None:
+            assert got == want, (kind.__name__, got, want)
+    # carried at most STATE_CARRY_MAX_S: a 3 s old sample is a gap, not a latency
+    from service.daemon.adapters.base import STATE_CARRY_MAX_S
+    old = state_at(n=0.0, t=now - 3.0).carried_to(now, STATE_CARRY_MAX_S)
+    assert old.north_m == pytest.approx(18.0 * STATE_CARRY_MAX_S)
+    assert state_at(t=now + 1.0).carried_to(now, STATE_CARRY_MAX_S).north_m == 0.0
+
+
 def test_airspeed_scaled_by_measured_ratio_and_nan_airspeed_uses_groundspeed():
     ref = straight_ref()
     a = make_adapter("ardupilot", "attitude")

@@ -5,7 +5,7 @@ No I/O here."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -54,6 +54,17 @@ class VehicleState:
     @property
     def finite(self) -> bool:
         return bool(np.all(np.isfinite(np.concatenate([self.position_m, self.velocity_m_s]))))
+
+    def carried_to(self, t_s: float, max_age_s: float) -> VehicleState:
+        """The position carried along the velocity from ``self.t_s`` to ``t_s`` (at most
+        ``max_age_s`` ahead; an older sample is carried that far only, a sample from
+        the future not at all), every other field as it is."""
+        age = min(max(t_s - self.t_s, 0.0), max_age_s)
+        if not (age > 0.0 and self.finite):
+            return self
+        return replace(self, t_s=self.t_s + age, east_m=self.east_m + age * self.vel_east_m_s,
+                       north_m=self.north_m + age * self.vel_north_m_s,
+                       up_m=self.up_m + age * self.vel_up_m_s)
 
 
 @dataclass(frozen=True)

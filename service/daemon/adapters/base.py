@@ -40,6 +40,11 @@ class AdapterError(ValueError):
     """An unknown flavour, strategy or tuning key, or a tuning value out of range."""
 
 
+# the longest a state sample is carried forward to the command time, s: a stream older
+# than this is a telemetry gap, not a latency (the link supervision's business)
+STATE_CARRY_MAX_S = 0.5
+
+
 def wrap_pi(angle_rad: float) -> float:
     """An angle in [-pi, pi)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
@@ -332,10 +337,14 @@ class Adapter:
 
     def step(self, now_s: float, state: VehicleState, ref: Reference,
              envelope: Envelope) -> list[Command]:
+        """Commands for ``now_s``. The laws compare the aircraft with the reference at
+        the same instant: the state, received up to a telemetry period earlier, is
+        carried along its velocity to ``now_s`` first (at most STATE_CARRY_MAX_S)."""
         if not (math.isfinite(now_s) and state.finite and envelope_ok(envelope)):
             return []
         self.last_state = state
-        return self._checked(lambda: self._step(now_s, state, ref, envelope), envelope)
+        here = state.carried_to(now_s, STATE_CARRY_MAX_S)
+        return self._checked(lambda: self._step(now_s, here, ref, envelope), envelope)
 
     def stop(self, now_s: float) -> list[Command]:
         if not math.isfinite(now_s):
