@@ -61,8 +61,8 @@ BRANCH_PENALTY_SHARE = 0.25
 # ... and its slack under d_min (the monitor too close to a target that turned towards
 # it: a collision risk, not a lost view) at BRANCH_CLOSE_PENALTY_SHARE of it. Measured
 # 2026-12-17 (docs/manoeuvres.md, seeds 0-4, no deadline): with 4 the reversal's
-# closest approach was 8.2 m (d_min 10 m) instead of 2.6 m with one slack for both
-# edges at 0.25, and stop-and-go's in-band share rose from 93.8 % to 96.2 % (mean)
+# closest approach was 8.3 m (d_min 10 m) instead of 2.6 m with one slack for both
+# edges at 0.25, and stop-and-go's mean in-band share rose from 93.8 % to 95.3 %
 BRANCH_CLOSE_PENALTY_SHARE = 4.0
 BRANCH_STEP_SLOTS = 2  # a branch's acceleration is held this many slots after the shared ones
 # At its end a branch should fly its target's velocity (within BRANCH_MATCH_TOL_M_S;
