@@ -184,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds is not None:
         if args.seeds < 1:
             parser.error("--seeds must be >= 1")
+        if args.only and args.only not in MANOEUVRE:
+            parser.error(f"--seeds flies the manoeuvre built-ins only, not {args.only}")
         print("| built-in | forecast, band | seeds | in band, mean (per seed) | in band, "
               "worst seed | worst distance | closest | energy, J (mean) | disguise, m^2 "
               f"(mean) | bar (>= {100 * BAR_IN_BAND:.0f} %, <= {BAR_WORST_OVER_D_MAX} "

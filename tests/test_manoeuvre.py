@@ -449,3 +449,12 @@ def test_seed_spread_verdict_needs_every_seed(monkeypatch) -> None:
     monkeypatch.setattr(report, "fly", rows_of([(0.99, 1.0), (1.0, 1.21)]))
     row = report.seed_spread("manoeuvre-stop-go", 2)
     assert row["bar"] == "not met" and "99.0, 100.0" in report.seed_markdown(row)
+
+
+def test_seed_spread_refuses_a_gentle_scenario() -> None:
+    """``--seeds`` with ``--only`` a gentle built-in would print an empty table: refused."""
+    from service import manoeuvre_report as report
+
+    with pytest.raises(SystemExit) as exc:
+        report.main(["--seeds", "2", "--only", "paper-linear"])
+    assert exc.value.code == 2

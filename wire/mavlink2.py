@@ -40,10 +40,11 @@ class RescanningMAVLink(mavlink.MAVLink):
     do not check out, drops the whole frame: a stray 0xFD or 0xFE in line noise swallows up
     to 280 bytes of the good frames behind it, and the parser first waits for all of them.
     The C library's parser (ArduPilot's, PX4's) does the same. Here
-    - a start whose header cannot be a frame (unknown incompatibility flags, or a
-      payload longer than its message's) is dropped at once, one byte, without waiting
-      for the length it claims; a MAVLink 2 id outside the dialect but below 2^16 is
-      passed on as pymavlink does (UNKNOWN_<id>, no CRC to check it by);
+    - a start whose header cannot be a frame (unknown incompatibility flags, a payload
+      longer than its message's, a MAVLink 1 id outside the dialect, a MAVLink 2 id of
+      2^16 or more) is dropped at once, one byte, without waiting for the length it
+      claims; a MAVLink 2 id outside the dialect but below 2^16 is passed on as pymavlink
+      does (UNKNOWN_<id>, no CRC to check it by);
     - a frame rejected whole (CRC, signature) gives back all its bytes but the first, and
       the scan goes on from there, so frames hidden behind a false start are still read.
     The CRC (with CRC_EXTRA) still decides what is a frame.

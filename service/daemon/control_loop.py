@@ -297,10 +297,13 @@ class ControlLoop:
             # the tracking error. Re-anchoring on the measured state every slot would let
             # each plan postpone what the slow loops of the autopilot did not yet do.
             a = self.cfg.adapter
-            # While rejoining, the tolerance is wider: at rejoin speeds the airspeed loop runs
-            # a few metres ahead of the plan (the along-track law sees a stale position), and
-            # re-anchoring the closing profile on it every time ratchets the speed up (a
-            # flight of 2026-12-16 went to 30 m/s and flew past the target).
+            # While rejoining, the tolerance is wider: at rejoin speeds the airspeed loop ran
+            # a few metres ahead of the plan, and re-anchoring the closing profile on it
+            # every time ratcheted the speed up (a flight of 2026-12-16 went to 30 m/s and
+            # flew past the target). The cause named then, the along-track law comparing a
+            # stale position with the plan, is mended in the adapters since 2026-12-17
+            # (Adapter.step carries the state to the command time); the factor stays until
+            # the rejoin flight has been measured without it.
             widen = REJOIN_TOLERANCE_FACTOR if self.plan.status is PlanStatus.REJOIN else 1.0
             try:
                 prev = reference_at(self.plan.plan, self.plan_t0_s, self.slot_s, t0)

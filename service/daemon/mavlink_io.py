@@ -44,7 +44,7 @@ lost after ``link_timeout_s`` without any accepted frame from the autopilot, or 
 unknown). The parser resynchronises inside a rejected frame (wire.mavlink2's
 ``RescanningMAVLink``). Both matter on a noisy radio: with the simulator's
 ``mavlink-corrupt`` fault (10 % of frames flipped, random bytes at 20 Hz) pymavlink's own
-parser lost 30 % of the heartbeats and the rescanning one 12 %, so a heartbeat-only 3 s
+parser lost 30 % of the heartbeats and the rescanning one 9 %, so a heartbeat-only 3 s
 timeout dropped a link whose position, attitude and airspeed streams were still
 arriving (the 1-minute soak, seed 12, 2026-12-17).
 """
