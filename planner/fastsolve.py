@@ -62,11 +62,13 @@ def clarabel_status(name: str) -> SolveStatus:
 class ClarabelOptions:
     """Clarabel settings of the fast path (see docs/bench.md for the measurements).
 
-    ``tol`` sets tol_gap_abs, tol_gap_rel and tol_feas. Iterative refinement is
-    loosened, never disabled (without it Clarabel stalls at InsufficientProgress).
+    ``tol`` sets tol_gap_abs, tol_gap_rel and tol_feas (``gap_rel_tol``, when set,
+    the relative gap alone). Iterative refinement is loosened, never disabled (without
+    it Clarabel stalls at InsufficientProgress).
     ``reuse``: update one solver in place rather than building one per solve.
     ``retry_strict``: after a numerical failure, solve once more with Clarabel's
-    default (strict) refinement. ``reuse_guard``: see PHANTOM_REBUILD_S.
+    default (strict) refinement and the relative gap relaxed to ``retry_gap_rel_tol``.
+    ``reuse_guard``: see PHANTOM_REBUILD_S.
     """
 
     tol: float = 1e-6
@@ -74,22 +76,42 @@ class ClarabelOptions:
     refinement_abstol: float = 1e-10
     refinement_max_iter: int = 10
     max_iter: int = 100
+    gap_rel_tol: float | None = None
     reuse: bool = True
     retry_strict: bool = True
+    # The subproblems' objective reaches 1e4 J with coefficients up to 2e4 (the
+    # elastic penalties), and a relative duality gap of 1e-6 is then near what double
+    # precision resolves: on the manoeuvre built-ins with 3 SCA iterations per slot
+    # Clarabel stalls at InsufficientProgress or NumericalError after 22-34 iterations.
+    # Of 48 failed solves captured on stop-and-go (seed 1), a fresh solver with strict
+    # refinement at 1e-6 solves 12; with the gap at 1e-5 too, 34 in 17-20 iterations
+    # (the other 14: 8 primal infeasible, 6 stalled) (docs/manoeuvres.md).
+    retry_gap_rel_tol: float = 1e-5
     # widen a reused solver's time limit by its leftover time and rebuild it past
     # PHANTOM_REBUILD_S (False: Clarabel's own accounting, for the measurement only)
     reuse_guard: bool = True
 
     def __post_init__(self) -> None:
-        if not (self.tol > 0 and self.refinement_reltol > 0 and self.refinement_abstol > 0):
+        if not (self.tol > 0 and self.refinement_reltol > 0 and self.refinement_abstol > 0
+                and self.retry_gap_rel_tol > 0
+                and (self.gap_rel_tol is None or self.gap_rel_tol > 0)):
             raise ValueError("ClarabelOptions tolerances must be > 0")
         if self.max_iter < 1 or self.refinement_max_iter < 1:
             raise ValueError("ClarabelOptions.max_iter and refinement_max_iter must be >= 1")
+
+    def retry(self) -> ClarabelOptions:
+        """The options of the one retry after a numerical failure: Clarabel's default
+        (strict) refinement, the relative gap relaxed to ``retry_gap_rel_tol``."""
+        gap = self.tol if self.gap_rel_tol is None else self.gap_rel_tol
+        return dataclasses.replace(self, refinement_reltol=1e-13, refinement_abstol=1e-12,
+                                   gap_rel_tol=max(gap, self.retry_gap_rel_tol))
 
     def settings(self, time_limit_s: float | None = None) -> clarabel.DefaultSettings:
         s = clarabel.DefaultSettings()
         s.verbose = False
         s.tol_gap_abs = s.tol_gap_rel = s.tol_feas = self.tol
+        if self.gap_rel_tol is not None:
+            s.tol_gap_rel = self.gap_rel_tol
         s.iterative_refinement_reltol = self.refinement_reltol
         s.iterative_refinement_abstol = self.refinement_abstol
         s.iterative_refinement_max_iter = self.refinement_max_iter
@@ -215,13 +237,14 @@ class DirectSolver:
         sol, detail = self._clarabel(c, a_vals, b, self.options, time_limit_s)
         status = clarabel_status(detail)
         if status is SolveStatus.NUMERICAL_ERROR and self.options.retry_strict:
-            # NumericalError / InsufficientProgress with loosened refinement: once more
-            # with Clarabel's default (strict) refinement, within the time left
+            # NumericalError / InsufficientProgress: once more, within the time left,
+            # with Clarabel's default (strict) refinement, the relative gap relaxed and
+            # a solver built afresh (an updated one keeps the equilibration of earlier
+            # data: 8 of the 48 captured failures solve in a fresh one as they are)
             left = None if time_limit_s is None else time_limit_s - (time.perf_counter() - t1)
             if left is None or left > 0:
-                strict = dataclasses.replace(self.options, refinement_reltol=1e-13,
-                                             refinement_abstol=1e-12)
-                sol, detail = self._clarabel(c, a_vals, b, strict, left)
+                self._solver = None
+                sol, detail = self._clarabel(c, a_vals, b, self.options.retry(), left)
                 status = clarabel_status(detail)
         t2 = time.perf_counter()
         self.solver_time_s = t2 - t1

@@ -218,3 +218,58 @@ def test_solver_soak_report_counts_every_slot():
     assert sum(sum(w["statuses"].values()) for w in r["windows"]) == 12
     assert all(0.0 <= w["leftover_ms_median"] <= w["leftover_ms_max"] < 1e3
                for w in r["windows"])
+
+
+def _conic_program(path):
+    """A conic program saved as Clarabel's data (P = 0): q, A (CSC), b and the cones."""
+    import re
+    from pathlib import Path
+
+    import clarabel
+    import scipy.sparse as sp
+
+    data = np.load(Path(__file__).parent / "data" / path)
+    m, n = (int(x) for x in data["shape"])
+    a = sp.csc_matrix((data["a_vals"], data["a_indices"], data["a_indptr"]), shape=(m, n))
+    cones = []
+    for spec in data["cones"]:
+        name, dim = re.fullmatch(r"(\w+)\((\d+)\)", str(spec)).groups()
+        cones.append(getattr(clarabel, name)(int(dim)))
+    return sp.csc_matrix((n, n)), data["q"], a, data["b"], cones
+
+
+def test_a_subproblem_that_stalls_at_the_tight_gap_solves_on_the_retry():
+    """A subproblem captured on manoeuvre-stop-go (seed 1, 3 SCA iterations per slot,
+    slot 31): with the fast path's settings Clarabel 0.11 stalls on it, and so it does
+    with strict refinement at the same tolerance; the retry's relaxed relative gap
+    solves it, and the solution keeps every cone to the feasibility tolerance."""
+    import clarabel
+
+    P, q, A, b, cones = _conic_program("stalled_subproblem.npz")
+
+    def solve(options):
+        return clarabel.DefaultSolver(P, q, A, b, cones, options.settings()).solve()
+
+    first = ClarabelOptions()
+    assert str(solve(first).status).endswith(("InsufficientProgress", "NumericalError"))
+    strict = ClarabelOptions(refinement_reltol=1e-13, refinement_abstol=1e-12)
+    assert str(solve(strict).status).endswith(("InsufficientProgress", "NumericalError"))
+    retry = first.retry()
+    assert retry.gap_rel_tol == pytest.approx(1e-5) and retry.tol == first.tol
+    sol = solve(retry)
+    assert str(sol.status).split(".")[-1] == "Solved"
+    x, s = np.asarray(sol.x), np.asarray(sol.s)
+    assert np.all(np.isfinite(x))
+    scale = 1.0 + np.abs(b).max()
+    assert np.abs(A @ x + s - b).max() <= 1e-5 * scale
+    row = 0
+    for cone in cones:
+        part = s[row:row + cone.dim]
+        if isinstance(cone, clarabel.ZeroConeT):
+            assert np.abs(part).max() <= 1e-5 * scale
+        elif isinstance(cone, clarabel.NonnegativeConeT):
+            assert part.min() >= -1e-5 * scale
+        else:  # second-order cone: t >= ||u||
+            assert part[0] >= np.linalg.norm(part[1:]) - 1e-5 * scale
+        row += cone.dim
+    assert row == A.shape[0]
