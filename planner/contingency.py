@@ -47,6 +47,16 @@ MOVING_TURNS_DEG = (90.0, -90.0, 135.0, -135.0, 180.0)  # plus a stop
 HOVER_TURNS_DEG = (0.0, 90.0, -90.0, 180.0, 135.0, -135.0)
 BRANCH_COUNT = 6
 HOVER_SPEED_M_S = 1.0  # below this the target is taken to hover
+# A hovering target's set-off branches start this far into the set-off, so that with
+# the DETECTION_DELAY_S of shared slots they assume the set-off known 1.0 s late. The
+# forecast (IMM, confirmed gate) has the target's velocity within 2 m/s 0.6-1.2 s after
+# a set-off on stop-and-go, and 0.6-1.4 s after a turn at speed (seeds 0-2, measured
+# 2026-12-17, docs/manoeuvres.md). Only the set-off gets the measured delay: from a
+# loiter the monitor can then still keep the band by waiting closer, while a sharp
+# turn known 1.0 s late cannot be recovered inside the band at all (the kinematic
+# bound), and with the longer delay on every branch the corners and the reversal lost
+# band time instead (same page).
+HOVER_SET_OFF_LEAD_S = 0.6
 # how late a manoeuvre shows in the forecast: the branches share the main plan's
 # accelerations over this time
 DETECTION_DELAY_S = 0.4
@@ -97,7 +107,8 @@ def _rotate(v: np.ndarray, deg: float) -> np.ndarray:
 def branch_targets(target_m: np.ndarray, slot_s: float, branch_len: int,
                    last_velocity_m_s: np.ndarray | None = None,
                    lead_slots: np.ndarray | None = None,
-                   cruise_speed_m_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                   cruise_speed_m_s: float = 0.0,
+                   hover_lead_s: float = HOVER_SET_OFF_LEAD_S) -> tuple[np.ndarray, np.ndarray]:
     """Target positions (BRANCH_COUNT, rows, 3) of the branches at leads 1..branch_len
     (or at ``lead_slots``, in slots), and the horizontal velocity the forecast gives now
     (for the caller's memory of the last heading and the cruise speed).
@@ -106,7 +117,8 @@ def branch_targets(target_m: np.ndarray, slot_s: float, branch_len: int,
     extrapolated back one slot; altitudes follow the forecast. A branch flies at the
     larger of the present speed and ``cruise_speed_m_s`` (a slowing or hovering target
     may set off again at the speed it flew). A hovering target's heading is that of
-    ``last_velocity_m_s``, whose speed also counts as a cruise speed."""
+    ``last_velocity_m_s``, whose speed also counts as a cruise speed; its branches are
+    ``hover_lead_s`` into their set-off already (a set-off shows late in the forecast)."""
     b = np.asarray(target_m, dtype=float)
     v = (b[1, :2] - b[0, :2]) / slot_s
     p0 = b[0, :2] - v * slot_s
@@ -121,6 +133,7 @@ def branch_targets(target_m: np.ndarray, slot_s: float, branch_len: int,
         turns, heading = MOVING_TURNS_DEG, v / speed
     else:
         turns, heading = HOVER_TURNS_DEG, np.zeros(2)
+        tau = tau + float(hover_lead_s)
         if last_velocity_m_s is not None:
             last = np.asarray(last_velocity_m_s, dtype=float)[:2]
             norm = float(np.linalg.norm(last))

@@ -9,6 +9,11 @@ true path. Three gate settings: ``max_outliers = 5`` alone (the filter restarts 
 fifth consecutive outlier), the same with ``confirm_outliers = 2`` (restart at the second
 outlier already when both grow the same way: the default since 2026-12-16), and
 ``max_outliers = 1`` (restart at the first, which trusts a lone bad fix the same way).
+Then, with the default gate, how late the forecast's velocity follows each manoeuvre:
+from the slot where the true velocity jumps (a turn, a stop or a set-off from a hover)
+to the first slot where the forecast's first-step velocity is within VELOCITY_TOL_M_S
+of the true one, over forecast seeds 0-2 (the contingency branches' detection delay,
+planner/contingency.py, is chosen from this table).
 Forecaster only: no planner, a few seconds in all.
 """
 
@@ -28,6 +33,10 @@ SCENARIOS = ("manoeuvre-corners", "manoeuvre-reverse", "manoeuvre-stop-go")
 GATES = (("5 alone", 5, 0), ("5, confirm 2 (default)", 5, 2), ("1", 1, 0))
 LEADS = (1, 5, 10)
 ERROR_M = 2.0  # a lead-1 error above this counts as a slot the forecast got wrong
+VELOCITY_TOL_M_S = 2.0  # the forecast "knows" a manoeuvre once its velocity is this close
+JUMP_M_S = 3.0  # a true velocity change of more than this within one slot is a manoeuvre
+HOVER_M_S = 1.0  # below this the target hovers (planner/contingency.py HOVER_SPEED_M_S)
+DELAY_SEEDS = (0, 1, 2)
 
 
 def measure(name: str, max_outliers: int, confirm: int, seed: int = 0) -> dict:
@@ -51,6 +60,37 @@ def measure(name: str, max_outliers: int, confirm: int, seed: int = 0) -> dict:
             "worst_m": {str(lead): round(worst[lead], 1) for lead in LEADS}}
 
 
+def velocity_delays(name: str, seed: int) -> list[dict]:
+    """Each manoeuvre of the built-in's target path (kind, time) and the delay until the
+    forecast's velocity is within VELOCITY_TOL_M_S of the truth (None: not within 6 s)."""
+    sc = load_scenario(name)
+    dt, slots = sc.planner.slot_s, sc.slots
+    trajectory = TargetTrajectory(sc.target, sc.duration_s + 60.0)
+    fc = TargetForecaster(sc.forecast, trajectory, seed,
+                          FilterTuning(max_outliers=sc.forecast.max_outliers,
+                                       confirm_outliers=sc.forecast.confirm_outliers))
+    t = dt * np.arange(slots)
+    eps = 1e-3
+    v_true = ((np.asarray(trajectory.position_m(t + eps)) - np.asarray(trajectory.position_m(t)))
+              / eps)[:, :2]
+    v_fc = np.empty_like(v_true)
+    for k, tk in enumerate(t):
+        b = fc.forecast(float(tk), dt, 2).position_m
+        v_fc[k] = (b[1, :2] - b[0, :2]) / dt
+    out = []
+    jump = np.r_[False, np.linalg.norm(np.diff(v_true, axis=0), axis=1) > JUMP_M_S]
+    for k in range(1, slots):
+        if not jump[k] or jump[k - 1]:  # a manoeuvre spread over two slots counts once
+            continue
+        kind = ("set-off" if np.linalg.norm(v_true[k - 1]) < HOVER_M_S else
+                "stop" if np.linalg.norm(v_true[k]) < HOVER_M_S else "turn")
+        known = next((j for j in range(k, min(k + int(6.0 / dt), slots))
+                      if np.linalg.norm(v_fc[j] - v_true[j]) < VELOCITY_TOL_M_S), None)
+        out.append({"kind": kind, "t_s": round(float(t[k]), 1),
+                    "delay_s": None if known is None else round((known - k) * dt, 1)})
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", help="also write the rows to this file")
@@ -67,9 +107,26 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {name.removeprefix('manoeuvre-')} | {label} | "
                   f"{r['slots_lead1_over_2m']} of {r['slots']} | "
                   f"{w['1']} / {w['5']} / {w['10']} m |")
+    print()
+    print(f"| built-in | manoeuvre | manoeuvres (seeds {DELAY_SEEDS[0]}-{DELAY_SEEDS[-1]}) | "
+          f"delay until the forecast velocity is within {VELOCITY_TOL_M_S:g} m/s, s |")
+    print("| --- | --- | --- | --- |")
+    delays = []
+    for name in SCENARIOS:
+        found = [m for seed in DELAY_SEEDS for m in velocity_delays(name, seed)]
+        delays.append({"scenario": name, "manoeuvres": found})
+        for kind in ("turn", "stop", "set-off"):
+            d = [m["delay_s"] for m in found if m["kind"] == kind]
+            if not d:
+                continue
+            known = [x for x in d if x is not None]
+            span = f"{min(known)}-{max(known)}" if known else "-"
+            late = len(d) - len(known)
+            print(f"| {name.removeprefix('manoeuvre-')} | {kind} | {len(d)} | {span}"
+                  + (f" ({late} not within 6 s)" if late else "") + " |")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(rows, fh, indent=1)
+            json.dump({"gates": rows, "delays": delays}, fh, indent=1)
     return 0 if all(math.isfinite(v) for r in rows for v in r["worst_m"].values()) else 1
 
 

@@ -344,3 +344,20 @@ def test_the_confirmed_gate_learns_of_the_built_in_manoeuvres_sooner():
     assert confirmed["worst_m"]["1"] < 0.6 * alone["worst_m"]["1"], (alone, confirmed)
     assert eager["worst_m"]["1"] <= confirmed["worst_m"]["1"]
     assert confirmed["slots_lead1_over_2m"] < alone["slots_lead1_over_2m"]
+
+
+def test_the_set_off_delay_the_branches_assume_is_the_forecasts_measured_one():
+    """service/forecast_delay.py's velocity delays on stop-and-go: every stop and set-off
+    of the path is found and followed within two seconds, and the delay the contingency
+    branches assume for a set-off from a hover (shared slots plus the head start) lies
+    inside the measured span."""
+    from planner.contingency import DETECTION_DELAY_S, HOVER_SET_OFF_LEAD_S
+    from service.forecast_delay import velocity_delays
+
+    found = velocity_delays("manoeuvre-stop-go", 0)
+    kinds = [m["kind"] for m in found]
+    assert kinds.count("set-off") == 3 and kinds.count("stop") == 3, found
+    delays = [m["delay_s"] for m in found if m["kind"] == "set-off"]
+    assert all(d is not None and 0.0 < d <= 2.0 for d in delays), found
+    assumed = DETECTION_DELAY_S + HOVER_SET_OFF_LEAD_S
+    assert min(delays) - 1e-9 <= assumed <= max(delays) + 1e-9, (assumed, delays)
