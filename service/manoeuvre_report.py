@@ -81,6 +81,8 @@ def fly(scenario: Scenario) -> dict[str, object]:
     row.update({"energy_J": summary["energy_used_J"], "disguise_m2": summary["disguise_m2"],
                 "latency_p95_ms": summary["plan_latency_ms"]["p95"],
                 "fallbacks": sum(r.status is PlanStatus.FALLBACK for r in log.results),
+                # slots whose convex solve failed after a first iterate (that iterate flown)
+                "solver_failed": sum(r.status is PlanStatus.SOLVER_FAILED for r in log.results),
                 "wall_s": time.perf_counter() - t0})
     return row
 
@@ -139,11 +141,15 @@ BAR_IN_BAND = 0.98
 BAR_WORST_OVER_D_MAX = 1.2
 
 
-def seed_spread(name: str, seeds: int, budget_s: float | None = None) -> dict[str, object]:
-    """One built-in as shipped (its own forecast and robust band) over forecast seeds
-    0..seeds-1: the per-seed rows, their mean / worst, and the bar's verdict (every seed
-    must meet it)."""
+def seed_spread(name: str, seeds: int, budget_s: float | None = None,
+                sca_max_iter: int | None = None) -> dict[str, object]:
+    """One built-in as shipped (its own forecast and robust band; ``sca_max_iter``: SCA
+    iterations per slot instead of its own) over forecast seeds 0..seeds-1: the per-seed
+    rows, their mean / worst, and the bar's verdict (every seed must meet it)."""
     base = _budget(load_scenario(name), budget_s)
+    if sca_max_iter is not None:
+        base = dataclasses.replace(base, planner=dataclasses.replace(
+            base.planner, sca_max_iter=int(sca_max_iter)))
     per_seed = [fly(dataclasses.replace(base, seed=seed)) for seed in range(seeds)]
     in_band = [float(r["in_band"]) for r in per_seed]
     worst = [float(r["worst_over_d_max"]) for r in per_seed]
@@ -155,6 +161,9 @@ def seed_spread(name: str, seeds: int, budget_s: float | None = None) -> dict[st
             "closest_m_min": min(float(r["closest_m"]) for r in per_seed),
             "energy_J_mean": float(np.mean([r["energy_J"] for r in per_seed])),
             "disguise_m2_mean": float(np.mean([r["disguise_m2"] for r in per_seed])),
+            "sca_max_iter": base.planner.sca_max_iter,
+            "failed_slots": [int(r.get("fallbacks", 0)) + int(r.get("solver_failed", 0))
+                             for r in per_seed],
             "bar": "met" if meets else "not met", "per_seed": per_seed}
 
 
@@ -164,7 +173,8 @@ def seed_markdown(row: dict[str, object]) -> str:
             f"{100 * row['in_band_mean']:.1f} % ({seeds}) | "
             f"{100 * row['in_band_min']:.1f} % | {row['worst_over_d_max_max']:.2f} d_max | "
             f"{row['closest_m_min']:.1f} m | {row['energy_J_mean']:.0f} | "
-            f"{row['disguise_m2_mean']:.4g} | {row['bar']} |")
+            f"{row['disguise_m2_mean']:.4g} | "
+            f"{', '.join(str(n) for n in row.get('failed_slots', []))} | {row['bar']} |")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -180,22 +190,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, metavar="N",
                         help="instead of the table: each manoeuvre built-in as shipped over "
                         "forecast seeds 0..N-1, with the bar's verdict")
+    parser.add_argument("--sca-max-iter", type=int, metavar="N",
+                        help="with --seeds: N SCA iterations per slot instead of the "
+                        "built-in's own")
     args = parser.parse_args(argv)
+    if args.sca_max_iter is not None and args.seeds is None:
+        parser.error("--sca-max-iter goes with --seeds")
     if args.seeds is not None:
         if args.seeds < 1:
             parser.error("--seeds must be >= 1")
         if args.only and args.only not in MANOEUVRE:
             parser.error(f"--seeds flies the manoeuvre built-ins only, not {args.only}")
+        if args.sca_max_iter is not None and args.sca_max_iter < 1:
+            parser.error("--sca-max-iter must be >= 1")
         print("| built-in | forecast, band | seeds | in band, mean (per seed) | in band, "
               "worst seed | worst distance | closest | energy, J (mean) | disguise, m^2 "
-              f"(mean) | bar (>= {100 * BAR_IN_BAND:.0f} %, <= {BAR_WORST_OVER_D_MAX} "
-              "d_max, every seed) |")
-        print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+              "(mean) | failed or fallback slots per seed | bar (>= "
+              f"{100 * BAR_IN_BAND:.0f} %, <= {BAR_WORST_OVER_D_MAX} d_max, every seed) |")
+        print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
         out = []
         for name in MANOEUVRE:
             if args.only and name != args.only:
                 continue
-            out.append(seed_spread(name, args.seeds, args.time_budget))
+            out.append(seed_spread(name, args.seeds, args.time_budget, args.sca_max_iter))
             print(seed_markdown(out[-1]), flush=True)
         if args.json:
             with open(args.json, "w", encoding="utf-8") as fh:

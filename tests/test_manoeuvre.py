@@ -451,6 +451,27 @@ def test_seed_spread_verdict_needs_every_seed(monkeypatch) -> None:
     assert row["bar"] == "not met" and "99.0, 100.0" in report.seed_markdown(row)
 
 
+def test_seed_spread_counts_failed_slots_and_overrides_the_iterations(monkeypatch) -> None:
+    """``--seeds --sca-max-iter N`` flies the built-in with N SCA iterations per slot, and
+    each seed's failed or fallback slots are counted from its mission's rows."""
+    from service import manoeuvre_report as report
+
+    flown = []
+
+    def fake_fly(scenario):
+        flown.append(scenario.planner.sca_max_iter)
+        k = len(flown)
+        return {"in_band": 1.0, "worst_over_d_max": 1.0, "closest_m": 12.0, "energy_J": 1.0,
+                "disguise_m2": 1.0, "fallbacks": k, "solver_failed": 10 * k}
+
+    monkeypatch.setattr(report, "fly", fake_fly)
+    row = report.seed_spread("manoeuvre-stop-go", 2, sca_max_iter=3)
+    assert flown == [3, 3] and row["sca_max_iter"] == 3
+    assert row["failed_slots"] == [11, 22] and "| 11, 22 |" in report.seed_markdown(row)
+    with pytest.raises(SystemExit):
+        report.main(["--sca-max-iter", "3"])  # without --seeds: refused
+
+
 def test_seed_spread_refuses_a_gentle_scenario() -> None:
     """``--seeds`` with ``--only`` a gentle built-in would print an empty table: refused."""
     from service import manoeuvre_report as report
