@@ -464,6 +464,8 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--nlp-mu-init", type=float, default=1e-2)
     parser.add_argument("--nlp-tol", type=float, default=1e-4)
     parser.add_argument("--nlp-jit", action="store_true")
+    parser.add_argument("--nlp-objective-scale", type=float, default=None,
+                        help="fatrop's objective factor (default: NlpOptions')")
     parser.add_argument("--nlp-cold-start", choices=("sca", "nlp"), default="sca")
     parser.add_argument("--time-budget", type=float, default=None)
     parser.add_argument("--no-budget", action="store_true")
@@ -488,7 +490,9 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
         nlp_options = NlpOptions(solver=args.nlp_solver, max_iter=args.nlp_max_iter,
                                  mu_init=args.nlp_mu_init, tol=args.nlp_tol,
                                  jit=args.nlp_jit, cold_start=args.nlp_cold_start,
-                                 time_limit_s=rt.planner.time_budget_s)
+                                 time_limit_s=rt.planner.time_budget_s,
+                                 **({} if args.nlp_objective_scale is None else
+                                    {"objective_scale": args.nlp_objective_scale}))
     if args.missions is not None:
         row = mission_spread(scenario, args.horizon, args.missions, args.method,
                              nlp_options)
