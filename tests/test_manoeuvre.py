@@ -13,6 +13,7 @@ import pytest
 from planner.contingency import (
     BRANCH_COUNT,
     BRANCH_REACH,
+    HOVER_SET_OFF_LEAD_S,
     HOVER_TURNS_DEG,
     MANOEUVRE_HOLD_SLOTS,
     MOVING_TURNS_DEG,
@@ -300,12 +301,17 @@ def test_branch_targets_turn_stop_and_hover() -> None:
     hover = np.tile([5.0, 5.0, 100.0], (30, 1))
     out_h, v_h = branch_targets(hover, slot, 10, last_velocity_m_s=np.array([0.0, 10.0]))
     assert np.linalg.norm(v_h) == pytest.approx(0.0)
-    for j, deg in enumerate(HOVER_TURNS_DEG):  # sets off at the last speed seen
-        step = out_h[j, -1, :2] - [5.0, 5.0]
-        assert np.linalg.norm(step) == pytest.approx(10.0 * 2.0)
+    for j, deg in enumerate(HOVER_TURNS_DEG):  # sets off at the last speed seen,
+        step = out_h[j, -1, :2] - [5.0, 5.0]  # HOVER_SET_OFF_LEAD_S into its set-off
+        assert np.linalg.norm(step) == pytest.approx(10.0 * (2.0 + HOVER_SET_OFF_LEAD_S))
         assert np.arctan2(step[1], step[0]) == pytest.approx(
             np.arctan2(np.sin(np.radians(90.0 + deg)), np.cos(np.radians(90.0 + deg))),
             abs=1e-9)
+    now, _ = branch_targets(hover, slot, 10, last_velocity_m_s=np.array([0.0, 10.0]),
+                            hover_lead_s=0.0)
+    np.testing.assert_allclose(np.linalg.norm(now[:, -1, :2] - [5.0, 5.0], axis=1), 20.0)
+    moving, _ = branch_targets(fc.position_m, slot, 10, hover_lead_s=5.0)
+    np.testing.assert_allclose(moving, out)  # a moving target's branches start now
 
 
 def _contingency_lin(st: PlannerSettings, fc: TargetForecast, q0: np.ndarray,
