@@ -58,6 +58,10 @@ class NlpOptions:
     # slack's 20 J/J on kJ states), so an absolute tol of 1e-6 is never met and it stalls
     # at its iteration cap. Scaled by 1e-3 the largest gradient entries are O(10)
     # (IPOPT scales its own objective by the gradient; it is given the objective unscaled).
+    # 1e-2 (with tol 1e-3) makes the barrier relatively smaller: a quarter fewer
+    # iterations per warm slot and a closer plan per slot, but whole missions end worse
+    # (paper-linear +4.3 % above the IPOPT reference instead of 5 % below), the trade of
+    # a small initial barrier (docs/bench.md, 2026-12-17); so 1e-3 stays.
     objective_scale: float = 1e-3
     # compile the program's functions to C (CasADi's JIT through the system's C
     # compiler) whenever the solver is built, i.e. on the first solve after

@@ -462,7 +462,8 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--nlp-solver", choices=("ipopt", "fatrop"), default="fatrop")
     parser.add_argument("--nlp-max-iter", type=int, default=300)
     parser.add_argument("--nlp-mu-init", type=float, default=1e-2)
-    parser.add_argument("--nlp-tol", type=float, default=1e-4)
+    parser.add_argument("--nlp-tol", type=float, default=None,
+                        help="the NLP's optimality tolerance (default: NlpOptions')")
     parser.add_argument("--nlp-jit", action="store_true")
     parser.add_argument("--nlp-objective-scale", type=float, default=None,
                         help="fatrop's objective factor (default: NlpOptions')")
@@ -488,9 +489,10 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
         from planner.nlp import NlpOptions
 
         nlp_options = NlpOptions(solver=args.nlp_solver, max_iter=args.nlp_max_iter,
-                                 mu_init=args.nlp_mu_init, tol=args.nlp_tol,
+                                 mu_init=args.nlp_mu_init,
                                  jit=args.nlp_jit, cold_start=args.nlp_cold_start,
                                  time_limit_s=rt.planner.time_budget_s,
+                                 **({} if args.nlp_tol is None else {"tol": args.nlp_tol}),
                                  **({} if args.nlp_objective_scale is None else
                                     {"objective_scale": args.nlp_objective_scale}))
     if args.missions is not None:
