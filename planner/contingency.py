@@ -47,6 +47,10 @@ MOVING_TURNS_DEG = (90.0, -90.0, 135.0, -135.0, 180.0)  # plus a stop
 HOVER_TURNS_DEG = (0.0, 90.0, -90.0, 180.0, 135.0, -135.0)
 BRANCH_COUNT = 6
 HOVER_SPEED_M_S = 1.0  # below this the target is taken to hover
+# how late the branches assume a manoeuvre shows in the forecast: they share the main
+# plan's accelerations over this time. Optimistic for a turn at speed (the forecast
+# follows one 0.6-1.4 s late, measured), and kept so: see HOVER_SET_OFF_LEAD_S
+DETECTION_DELAY_S = 0.4
 # A hovering target's set-off branches start this far into the set-off, so that with
 # the DETECTION_DELAY_S of shared slots they assume the set-off known 1.0 s late. The
 # forecast (IMM, confirmed gate) has the target's velocity within 2 m/s 0.6-1.2 s after
@@ -55,11 +59,10 @@ HOVER_SPEED_M_S = 1.0  # below this the target is taken to hover
 # loiter the monitor can then still keep the band by waiting closer, while a sharp
 # turn known 1.0 s late cannot be recovered inside the band at all (the kinematic
 # bound), and with the longer delay on every branch the corners and the reversal lost
-# band time instead (same page).
+# band time instead. With it, stop-and-go over seeds 0-4 (no deadline): in band 98.1 %
+# of the slots on average instead of 95.3 %, worst distance 1.20 instead of 1.36 d_max,
+# 15.5 % less disguise (same page).
 HOVER_SET_OFF_LEAD_S = 0.6
-# how late a manoeuvre shows in the forecast: the branches share the main plan's
-# accelerations over this time
-DETECTION_DELAY_S = 0.4
 # the branches' band: [d_min, BRANCH_REACH d_max], its slack penalised at
 # BRANCH_PENALTY_SHARE of the main band's per metre and slot (the main plan's band comes
 # first). 1.0: a branch keeps the band itself. Measured 2026-12-17 (docs/manoeuvres.md,
