@@ -66,3 +66,40 @@ def test_predictor_max_outliers_reaches_the_daemons_filter(tmp_path):
     loop = ControlLoop(cfg, mav=None, zen=None, worker=None, marker=tmp_path / "m")
     assert loop.predictor.tuning.max_outliers == 1
     assert _loop(tmp_path).predictor.tuning.max_outliers == 5
+
+
+def test_a_track_the_predictor_rejects_is_logged_and_the_tick_goes_on(tmp_path, caplog):
+    """A fix the filter's gate rejects (a manoeuvre's first outliers) is not used and is
+    logged with its status; ingesting it raises nothing (it used to raise in the log
+    call, which failed the whole tick: found flying manoeuvre-stop-go in the demo)."""
+    import logging
+
+    from service.daemon import control_loop as cl
+    from wire.geodesy import Home, to_geodetic
+    from wire.tracks import Track
+
+    home = Home(47.0, 8.0, 500.0)
+
+    class Zen:
+        track = None
+
+        def latest_track(self):
+            return (self.track, 0.0) if self.track is not None else None
+
+    loop = ControlLoop(DaemonConfig(), mav=None, zen=Zen(), worker=None,
+                       marker=tmp_path / "m")
+    loop.home = home
+
+    def feed(t, east, north):
+        lat, lon, alt = to_geodetic(home, east, north, 100.0)
+        loop.zen.track = Track("target", t, lat, lon, alt, pos_sigma_m=0.5)
+        loop._ingest_track(t)
+
+    t0 = 1.8e9
+    for k in range(10):  # a straight line at 10 m/s east
+        feed(t0 + 0.2 * k, 2.0 * k, 0.0)
+    assert loop.predictor.ready
+    with caplog.at_level(logging.DEBUG, logger=cl.log.name):
+        feed(t0 + 2.0, 20.0, 60.0)  # 60 m off the line: outside the gate
+    assert loop._last_track_stamp == t0 + 2.0
+    assert any("not used by the predictor: outlier" in r.getMessage() for r in caplog.records)

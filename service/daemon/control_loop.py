@@ -273,7 +273,8 @@ class ControlLoop:
         self._last_track_stamp = track.stamp_s
         self._last_track_local = pos
         if not result.used:
-            log.debug("track not used by the predictor: %s", result.message)
+            log.debug("track not used by the predictor: %s %s", result.status.value,
+                      result.reason)
 
     # -- planning -------------------------------------------------------------------
     def _want_plans(self) -> bool:
