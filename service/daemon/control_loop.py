@@ -50,6 +50,28 @@ REJOIN_TOLERANCE_FACTOR = 4.0  # the replan tolerances while the plan is a rejoi
 ALT_GATE_MARGIN_M = 30.0  # setpoint heights allowed this far outside [z_min_m, z_max_m]
 
 
+# the plan's start speed is held this far inside the planner's speed range
+START_SPEED_MARGIN_M_S = 0.05
+
+
+def start_velocity_in_range(velocity_m_s: np.ndarray, v_min_m_s: float,
+                            v_max_m_s: float) -> np.ndarray:
+    """The plan's start velocity with its speed inside the planner's range (direction
+    kept). The planner keeps SPEED_MARGIN_M_S inside the autopilot's airspeed limits
+    from the first slot on, so an aircraft flying at its AIRSPEED_MIN (a cruise speed set
+    to it, a gust) starts below the planned floor: every plan from that state breaks a
+    hard bound, and no cold start is ever usable. The autopilot flies the commanded
+    speed within its own limits, so the plan may start from the nearest speed it allows."""
+    v = np.asarray(velocity_m_s, dtype=float)
+    speed = float(np.linalg.norm(v))
+    if not (math.isfinite(speed) and speed > 0.0):
+        return v
+    lo = v_min_m_s + START_SPEED_MARGIN_M_S
+    hi = max(lo, v_max_m_s - START_SPEED_MARGIN_M_S)
+    held = min(max(speed, lo), hi)
+    return v if held == speed else v * (held / speed)
+
+
 def planning_settings(settings: PlannerSettings, band_margin_m: float) -> PlannerSettings:
     """The mission's planner settings with the distance band tightened by the tracking
     margin (never past the band's middle)."""
@@ -149,6 +171,7 @@ class ControlLoop:
         self.flavor: str | None = None
         self.home: Home | None = None
         self.envelope: Envelope | None = None
+        self._start_speed_held = False  # logged once: the plan's start speed was held
         self.adapter = None
         self.decision = Decision(State.IDLE, command=False, reason="starting")
         self.vehicle: VehicleState | None = None
@@ -316,6 +339,17 @@ class ControlLoop:
                     <= widen * a.replan_tolerance_m_s):
                 pos, vel = prev.position_m, prev.velocity_m_s
                 self._start_from = "plan"
+        if self._start_from == "measured" and self.envelope is not None:
+            af = planning_airframe(self.cfg.vehicle.airframe, self.envelope)
+            held = start_velocity_in_range(vel, af.v_min_m_s, af.v_max_m_s)
+            if held is not vel:
+                if not self._start_speed_held:
+                    log.info("plan starts at %.2f m/s instead of the measured %.2f m/s: the "
+                             "planner's speed range is [%.2f, %.2f] m/s",
+                             float(np.linalg.norm(held)), float(np.linalg.norm(vel)),
+                             af.v_min_m_s, af.v_max_m_s)
+                self._start_speed_held = True
+                vel = held
         if cold:
             shift = self.horizon
         else:
