@@ -30,6 +30,15 @@ COLD_START_TOL = 1e-6
 # a returned plan may break a hard bound of (12) by at most this much (m, m/s, m/s^2):
 # the program's bounds sit EDGE = 1e-3 inside, so only a failed solve gets near it
 FEASIBILITY_TOL = 1e-6
+# A warm slot whose plan leaves the band by more than this (m) is solved once more from
+# the tracking warm start built afresh (no previous plan: it follows the forecast at the
+# present offset, inside the band), and the better plan on the slot's exact problem is
+# kept. The SCA linearises at its warm start, and a previous plan that has turned away
+# from the target can hold every later plan there: on stop-and-go (seed 1, t = 26 s)
+# the shifted warm start gave 33.4 m of band slack and 218,735 J after one iteration,
+# 34.5 m after ten, the fresh tracking start 0 m and 2,729 J after one
+# (docs/manoeuvres.md, 2026-12-17).
+SECOND_START_SLACK_M = 5.0
 
 
 class MpcPlanner:
@@ -73,6 +82,7 @@ class MpcPlanner:
                                   options=nlp_options)
         self._previous: np.ndarray | None = None  # accelerations of the last plan
         self._previous_plan: Plan | None = None  # the last plan (feasible: see step)
+        self.second_starts_taken = 0  # slots whose plan came from SECOND_START_SLACK_M
         self.converge_cold_start = True
         # far outside the band: the rejoin guidance instead of the SCA (planner/rejoin.py)
         self.rejoin = None
@@ -170,6 +180,9 @@ class MpcPlanner:
         else:
             result = self.sca.solve(state, forecast, init, max_iter=max_iter, tol=tol,
                                     deadline_s=deadline)
+            if not cold and result.ok and result.slack_dist_m > SECOND_START_SLACK_M:
+                result = self._second_start(state, forecast, shift, result, max_iter, tol,
+                                            deadline)
         if result.status is PlanStatus.FALLBACK:
             # The shifted previous plan, rolled out from the actual state: feasible for
             # the dynamics and the acceleration bound by construction.
@@ -200,6 +213,35 @@ class MpcPlanner:
         self._previous = result.plan.accel_m_s2.copy()
         self._previous_plan = result.plan
         return result
+
+    def _second_start(self, state: MonitorState, forecast: TargetForecast, shift: int,
+                      first: PlanResult, max_iter: int | None, tol: float | None,
+                      deadline: float | None) -> PlanResult:
+        """The slot solved again from the fresh tracking warm start (SECOND_START_SLACK_M);
+        the plan with the lower exact objective, ``first`` if the second solve fails."""
+        st = self.settings
+        q0 = np.asarray(state.position_m, float)
+        v0 = np.asarray(state.velocity_m_s, float)
+        branches = self.sub.branches
+        kept_refs = None if branches is None or branches._ref_accel is None \
+            else branches._ref_accel.copy()
+        alt = tracking_warm_start(None, shift, q0, v0, forecast, st, self.vehicle)
+        second = self.sca.solve(state, forecast, alt, max_iter=max_iter, tol=tol,
+                                deadline_s=deadline)
+        if second.ok:
+            a = score_plan(first.plan, state, forecast, st, self.vehicle, self.sub.mu)
+            b = score_plan(second.plan, state, forecast, st, self.vehicle, self.sub.mu)
+            if b.feasible(FEASIBILITY_TOL) and (b.objective_j < a.objective_j
+                                                or not a.feasible(FEASIBILITY_TOL)):
+                self.second_starts_taken += 1
+                return dataclasses.replace(
+                    second, iterations=first.iterations + second.iterations,
+                    message=(second.message + "; " if second.message else "")
+                    + f"second start: band slack {first.slack_dist_m:.1f} -> "
+                      f"{second.slack_dist_m:.1f} m")
+        if branches is not None:  # the kept plan's branches stay the next reference
+            branches._ref_accel = kept_refs
+        return dataclasses.replace(first, iterations=first.iterations + second.iterations)
 
     def _rejoin_step(self, state: MonitorState, forecast: TargetForecast,
                      t_start: float) -> PlanResult | None:

@@ -118,3 +118,55 @@ def test_nlp_reaches_the_converged_sca_objective_on_one_slot():
     assert got.feasible()
     # the exact problem's local optimum: the SCA's, or a better one
     assert got.objective_j <= ref.objective_j + 0.01 * abs(ref.objective_j)
+
+
+
+def _stuck_slot():
+    """A slot of manoeuvre-stop-go (seed 1, t = 26 s, no deadline) captured with the
+    planner's memory (tests/data/stuck_slot.npz): the target has set off west at 10 m/s
+    and the previous plan flies the monitor away from it."""
+    from pathlib import Path
+
+    from planner.types import MonitorState, Plan, TargetForecast
+    from service.scenario_files import load_scenario
+
+    d = np.load(Path(__file__).parent / "data" / "stuck_slot.npz")
+    sc = load_scenario("manoeuvre-stop-go")
+    st = dataclasses.replace(sc.planner, time_budget_s=None)
+    state = MonitorState(t_s=float(d["t"]), position_m=d["q"], velocity_m_s=d["v"],
+                         battery_j=float(d["e"]))
+    forecast = TargetForecast(t_s=d["fc_t"], position_m=d["fc_p"], sigma_m=d["fc_s"])
+
+    def planner():
+        p = MpcPlanner(st, sc.vehicle, horizon=st.horizon)
+        p._previous = d["prev"].copy()
+        p._previous_plan = Plan(position_m=d["pp_q"], velocity_m_s=d["pp_v"],
+                                accel_m_s2=d["pp_a"])
+        br = p.sub.branches
+        br._ref_accel, br._last_moving_v = d["br_ref"].copy(), d["br_last_v"].copy()
+        br._cruise_m_s = float(d["br_cruise"])
+        p.detector._v, p.detector._hold = d["det_v"].copy(), int(d["det_hold"])
+        return p
+    return sc, st, state, forecast, planner
+
+
+def test_a_plan_that_leaves_the_band_is_solved_again_from_a_fresh_start(monkeypatch):
+    """On the captured slot one SCA iteration from the shifted warm start leaves the
+    band by tens of metres (the second start off). With it, the slot is solved again
+    from the fresh tracking warm start, and that plan is kept: it is better on the slot's
+    exact problem, stays nearer the band and keeps every hard bound."""
+    from planner import mpc
+    from planner.slotscore import score_plan
+
+    sc, st, state, forecast, planner_at = _stuck_slot()
+    monkeypatch.setattr(mpc, "SECOND_START_SLACK_M", float("inf"))
+    alone = planner_at().step(state, forecast, shift=1)
+    monkeypatch.setattr(mpc, "SECOND_START_SLACK_M", 5.0)
+    planner = planner_at()
+    both = planner.step(state, forecast, shift=1)
+    assert alone.slack_dist_m > 10.0, alone
+    assert planner.second_starts_taken == 1 and "second start" in both.message
+    assert both.slack_dist_m < 0.5 * alone.slack_dist_m
+    a = score_plan(alone.plan, state, forecast, st, sc.vehicle, planner.mu)
+    b = score_plan(both.plan, state, forecast, st, sc.vehicle, planner.mu)
+    assert b.feasible(1e-6) and b.objective_j < 0.5 * a.objective_j
