@@ -279,10 +279,14 @@ class Branches:
             stopped = float(np.linalg.norm(v_end)) < HOVER_SPEED_M_S
             br.tol.value = BRANCH_MATCH_TOL_M_S + (self.v_min if stopped else 0.0)
 
-    def store(self, accel: list[np.ndarray]) -> None:
+    def store(self, accel: list[np.ndarray] | np.ndarray | None) -> None:
         """Keep the solved branch accelerations as the next reference (the next slot
         starts one slot later on the same coarse steps: close enough for a tangent)."""
-        self._ref_accel = np.array(accel, dtype=float)
+        self._ref_accel = None if accel is None else np.array(accel, dtype=float)
+
+    def reference(self) -> np.ndarray | None:
+        """The branch accelerations the next solve linearises at (for ``store``)."""
+        return None if self._ref_accel is None else self._ref_accel.copy()
 
     def reset(self) -> None:
         self._ref_accel = None

@@ -82,7 +82,7 @@ class ClarabelOptions:
     # The subproblems' objective reaches 1e4 J with coefficients up to 2e4 (the
     # elastic penalties), and a relative duality gap of 1e-6 is then near what double
     # precision resolves: on the manoeuvre built-ins with 3 SCA iterations per slot
-    # Clarabel stalls at InsufficientProgress or NumericalError after 22-34 iterations.
+    # Clarabel stalls at InsufficientProgress or NumericalError after 23-30 iterations.
     # Of 48 failed solves captured on stop-and-go (seed 1), a fresh solver with strict
     # refinement at 1e-6 solves 12; with the gap at 1e-5 too, 34 in 17-20 iterations
     # (the other 14: 8 primal infeasible, 6 stalled) (docs/manoeuvres.md).

@@ -223,8 +223,7 @@ class MpcPlanner:
         q0 = np.asarray(state.position_m, float)
         v0 = np.asarray(state.velocity_m_s, float)
         branches = self.sub.branches
-        kept_refs = None if branches is None or branches._ref_accel is None \
-            else branches._ref_accel.copy()
+        kept_refs = None if branches is None else branches.reference()
         alt = tracking_warm_start(None, shift, q0, v0, forecast, st, self.vehicle)
         second = self.sca.solve(state, forecast, alt, max_iter=max_iter, tol=tol,
                                 deadline_s=deadline)
@@ -240,7 +239,7 @@ class MpcPlanner:
                     + f"second start: band slack {first.slack_dist_m:.1f} -> "
                       f"{second.slack_dist_m:.1f} m")
         if branches is not None:  # the kept plan's branches stay the next reference
-            branches._ref_accel = kept_refs
+            branches.store(kept_refs)
         return dataclasses.replace(first, iterations=first.iterations + second.iterations)
 
     def _rejoin_step(self, state: MonitorState, forecast: TargetForecast,

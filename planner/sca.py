@@ -32,6 +32,15 @@ def clip_accel(accel: np.ndarray, a_max: float) -> np.ndarray:
     return accel * scale
 
 
+def clip_speed(velocity_m_s: np.ndarray, lo_m_s: float, hi_m_s: float) -> np.ndarray:
+    """One velocity (3,) with its speed clipped to [lo_m_s, hi_m_s], direction kept. The
+    array itself when its speed is inside, zero or not finite (no direction to keep)."""
+    speed = float(np.linalg.norm(velocity_m_s))
+    if not (np.isfinite(speed) and speed > 0.0) or lo_m_s <= speed <= hi_m_s:
+        return velocity_m_s
+    return velocity_m_s * (min(max(speed, lo_m_s), hi_m_s) / speed)
+
+
 def disguise_m2(plan: Plan, target_m: np.ndarray, mu: tuple[float, float]) -> float:
     """Sum over the horizon of f_t, (3), against ``target_m`` (L, 3)."""
     q = plan.position_m

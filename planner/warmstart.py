@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.sca import clip_accel
+from planner.sca import clip_accel, clip_speed
 from planner.settings import PlannerSettings, VehicleModel
 from planner.slotscore import band_margin_m
 from planner.types import Plan, TargetForecast
@@ -67,12 +67,8 @@ def _limit(v: np.ndarray, a: np.ndarray, dt: float, vehicle: VehicleModel) -> np
         n = float(np.linalg.norm(a))
         if n > a_max:
             a = a * (a_max / n)
-        w = v + dt * a
+        w = clip_speed(v + dt * a, af.v_min_m_s + 0.05, af.v_max_m_s - 0.05)
         speed = float(np.linalg.norm(w))
-        lo, hi = af.v_min_m_s + 0.05, af.v_max_m_s - 0.05
-        if speed < lo or speed > hi:
-            w = w * (np.clip(speed, lo, hi) / max(speed, 1e-9))
-            speed = float(np.linalg.norm(w))
         climb, dive = 0.98 * af.sin_climb_max * speed, 0.98 * af.sin_dive_max * speed
         if w[2] > climb or w[2] < -dive:
             h = float(np.linalg.norm(w[:2]))

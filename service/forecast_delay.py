@@ -70,9 +70,9 @@ def velocity_delays(name: str, seed: int) -> list[dict]:
                           FilterTuning(max_outliers=sc.forecast.max_outliers,
                                        confirm_outliers=sc.forecast.confirm_outliers))
     t = dt * np.arange(slots)
-    eps = 1e-3
-    v_true = ((np.asarray(trajectory.position_m(t + eps)) - np.asarray(trajectory.position_m(t)))
-              / eps)[:, :2]
+    h = 5e-4  # the velocity just after each slot's start (a difference over [t, t + 2h]):
+    # a centred one averages the two sides of a corner and misnames stops and reversals
+    v_true = np.asarray(trajectory.velocity_m_s(t + h, dt=h))[:, :2]
     v_fc = np.empty_like(v_true)
     for k, tk in enumerate(t):
         b = fc.forecast(float(tk), dt, 2).position_m

@@ -110,19 +110,21 @@ def test_the_plan_starts_inside_the_planners_speed_range():
     """An aircraft at its AIRSPEED_MIN is below the planner's floor (AIRSPEED_MIN plus
     its margin): the plan starts from the nearest speed in range, same direction; a
     speed in range, a zero or a non-finite velocity is left as it is."""
-    from service.daemon.control_loop import START_SPEED_MARGIN_M_S, start_velocity_in_range
+    from planner.settings import FixedWingSettings
+    from service.daemon.limits import START_SPEED_MARGIN_M_S, start_velocity_in_range
 
+    af = replace(FixedWingSettings(), v_min_m_s=11.0, v_max_m_s=29.0)
     slow = np.array([10.2, 0.0, 0.0])
-    held = start_velocity_in_range(slow, 11.0, 29.0)
+    held = start_velocity_in_range(slow, af)
     assert np.linalg.norm(held) == pytest.approx(11.0 + START_SPEED_MARGIN_M_S)
     assert held[0] > 0 and held[1] == 0.0 and held[2] == 0.0
     fast = np.array([0.0, 30.0, 4.0])
-    held = start_velocity_in_range(fast, 11.0, 29.0)
+    held = start_velocity_in_range(fast, af)
     assert np.linalg.norm(held) == pytest.approx(29.0 - START_SPEED_MARGIN_M_S)
     np.testing.assert_allclose(held / np.linalg.norm(held), fast / np.linalg.norm(fast))
     ok = np.array([12.0, 5.0, 0.0])
-    assert start_velocity_in_range(ok, 11.0, 29.0) is ok
+    assert start_velocity_in_range(ok, af) is ok
     zero = np.zeros(3)
-    assert start_velocity_in_range(zero, 11.0, 29.0) is zero
+    assert start_velocity_in_range(zero, af) is zero
     bad = np.array([math.nan, 0.0, 0.0])
-    assert start_velocity_in_range(bad, 11.0, 29.0) is bad
+    assert start_velocity_in_range(bad, af) is bad

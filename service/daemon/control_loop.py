@@ -34,7 +34,12 @@ from planner.types import PlanResult, PlanStatus, TargetObservation
 from service.daemon.adapters import make_adapter
 from service.daemon.commands import Command, CommandError, SetMode, check_finite
 from service.daemon.engagement import Decision, EngagementMachine, Inputs, State
-from service.daemon.limits import envelope_from, limits_summary, planning_airframe
+from service.daemon.limits import (
+    envelope_from,
+    limits_summary,
+    planning_airframe,
+    start_velocity_in_range,
+)
 from service.daemon.planner_worker import PlannerWorker, PlanReply, PlanRequest
 from service.daemon.vehicle import Envelope, VehicleState
 from wire.geodesy import GeodesyError, Home, to_local
@@ -48,28 +53,6 @@ PARAMS_WAIT_S = 10.0  # plan with the configured model alone if the autopilot st
 COLD_LEAD_MARGIN_S = 0.4
 REJOIN_TOLERANCE_FACTOR = 4.0  # the replan tolerances while the plan is a rejoin plan
 ALT_GATE_MARGIN_M = 30.0  # setpoint heights allowed this far outside [z_min_m, z_max_m]
-
-
-# the plan's start speed is held this far inside the planner's speed range
-START_SPEED_MARGIN_M_S = 0.05
-
-
-def start_velocity_in_range(velocity_m_s: np.ndarray, v_min_m_s: float,
-                            v_max_m_s: float) -> np.ndarray:
-    """The plan's start velocity with its speed inside the planner's range (direction
-    kept). The planner keeps SPEED_MARGIN_M_S inside the autopilot's airspeed limits
-    from the first slot on, so an aircraft flying at its AIRSPEED_MIN (a cruise speed set
-    to it, a gust) starts below the planned floor: every plan from that state breaks a
-    hard bound, and no cold start is ever usable. The autopilot flies the commanded
-    speed within its own limits, so the plan may start from the nearest speed it allows."""
-    v = np.asarray(velocity_m_s, dtype=float)
-    speed = float(np.linalg.norm(v))
-    if not (math.isfinite(speed) and speed > 0.0):
-        return v
-    lo = v_min_m_s + START_SPEED_MARGIN_M_S
-    hi = max(lo, v_max_m_s - START_SPEED_MARGIN_M_S)
-    held = min(max(speed, lo), hi)
-    return v if held == speed else v * (held / speed)
 
 
 def planning_settings(settings: PlannerSettings, band_margin_m: float) -> PlannerSettings:
@@ -172,6 +155,7 @@ class ControlLoop:
         self.home: Home | None = None
         self.envelope: Envelope | None = None
         self._start_speed_held = False  # logged once: the plan's start speed was held
+        self._planning_airframe = None  # the airframe the planner was configured with
         self.adapter = None
         self.decision = Decision(State.IDLE, command=False, reason="starting")
         self.vehicle: VehicleState | None = None
@@ -260,7 +244,8 @@ class ControlLoop:
                     self.mav.set_envelope(self.envelope, up_min_m=p.z_min_m - ALT_GATE_MARGIN_M,
                                           up_max_m=p.z_max_m + ALT_GATE_MARGIN_M)
         if self.envelope is not None and self.home is not None and self._configuring is None:
-            airframe = planning_airframe(self.cfg.vehicle.airframe, self.envelope)
+            self._planning_airframe = airframe = planning_airframe(self.cfg.vehicle.airframe,
+                                                                   self.envelope)
             # the harvest model (5) wants the altitude above sea level: z + home AMSL
             vehicle = replace(self.cfg.vehicle, airframe=airframe, home_alt_m=self.home.alt_m)
             self._configuring = asyncio.ensure_future(
@@ -339,9 +324,9 @@ class ControlLoop:
                     <= widen * a.replan_tolerance_m_s):
                 pos, vel = prev.position_m, prev.velocity_m_s
                 self._start_from = "plan"
-        if self._start_from == "measured" and self.envelope is not None:
-            af = planning_airframe(self.cfg.vehicle.airframe, self.envelope)
-            held = start_velocity_in_range(vel, af.v_min_m_s, af.v_max_m_s)
+        af = self._planning_airframe
+        if self._start_from == "measured" and af is not None:
+            held = start_velocity_in_range(vel, af)
             if held is not vel:
                 if not self._start_speed_held:
                     log.info("plan starts at %.2f m/s instead of the measured %.2f m/s: the "

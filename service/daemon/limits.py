@@ -27,6 +27,9 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
+
+from planner.sca import clip_speed
 from planner.settings import FixedWingSettings
 from service.daemon.vehicle import Envelope
 
@@ -40,6 +43,8 @@ PARAM_NAMES = {
             "pitch_min": "FW_P_LIM_MIN", "loiter_radius": "NAV_LOITER_RAD"},
 }
 SPEED_MARGIN_M_S = 1.0  # plan this far inside the autopilot's airspeed limits
+# a plan from the measured state starts with its speed this far inside the planner's range
+START_SPEED_MARGIN_M_S = 0.05
 
 
 def _param(params: dict[str, float], name: str) -> float | None:
@@ -112,6 +117,20 @@ def planning_airframe(airframe: FixedWingSettings, envelope: Envelope) -> FixedW
                    sin_climb_max=min(airframe.sin_climb_max, sin_climb),
                    sin_dive_max=min(airframe.sin_dive_max, sin_dive),
                    bank_max_deg=min(airframe.bank_max_deg, envelope.bank_max_deg))
+
+
+def start_velocity_in_range(velocity_m_s: np.ndarray, airframe: FixedWingSettings
+                            ) -> np.ndarray:
+    """The plan's start velocity with its speed inside the planning ``airframe``'s range,
+    START_SPEED_MARGIN_M_S inside it (direction kept; the array itself when already
+    inside). The planner keeps SPEED_MARGIN_M_S inside the autopilot's airspeed limits
+    from the first slot on, so an aircraft flying at its AIRSPEED_MIN (a cruise speed set
+    to it, a gust) starts below the planned floor: every plan from that state breaks a
+    hard bound, and no cold start is ever usable. The autopilot flies the commanded
+    speed within its own limits, so the plan may start from the nearest speed it allows."""
+    lo = airframe.v_min_m_s + START_SPEED_MARGIN_M_S
+    return clip_speed(np.asarray(velocity_m_s, dtype=float), lo,
+                      max(lo, airframe.v_max_m_s - START_SPEED_MARGIN_M_S))
 
 
 def limits_summary(envelope: Envelope) -> dict:
