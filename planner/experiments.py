@@ -151,6 +151,9 @@ class Sizes:
     seeds: int = 5  # seeds of the online run compared with the offline plan
     iteration_caps: tuple[int, ...] = (1, 5, 30)  # Fig. 5, beside PAPER_SCA's 15
     offline_caps: tuple[int, ...] = (1, 5, 10, 20)  # Fig. 15
+    # the manoeuvre built-ins' horizon: None = as configured (their own L); a test's tiny
+    # sizes shorten it (at the configured L a 1 s run is 14-28 s of cold start)
+    manoeuvre_horizon: int | None = None
 
 
 FULL = Sizes(30.0, (50, 100, 150), 60.0, (0.0, 0.2, 0.4, 0.6, 0.8, 1.0), 90.0, (0, 1, 5, 20))
@@ -421,7 +424,7 @@ def mission_specs(base: Mapping[str, Scenario], plan: Sizes,
         # not the paper's: manoeuvring targets (docs/manoeuvres.md), each as configured
         "manoeuvres": [spec(_with(base[name], min(base[name].duration_s,
                                                   plan.battery_duration_s)), "base",
-                            label=name)
+                            horizon=plan.manoeuvre_horizon, label=name)
                        for name in MANOEUVRE_SCENARIOS],
         "battery": [spec(lin, "base", mu=PAPER_MU, horizon=l100, label="30s"),
                     spec(_with(base["paper-linear-90s"], plan.battery_duration_s), "base",
@@ -1178,7 +1181,9 @@ def _manoeuvres(runs: dict[str, Flown], plan: Sizes):
         _verdict(all(ok), partly=any(ok)) if flown_s >= MANOEUVRE_FULL_S else "not tested",
         "rule: both bounds on every manoeuvre-* built-in (docs/manoeuvres.md); not tested "
         f"when shorter than {MANOEUVRE_FULL_S:g} s (not every manoeuvre flown)",
-        f"as configured (robust band, horizon), T = {flown_s:g} s, 1 seed")]
+        "as configured (robust band, horizon" + (
+            f"; horizon cut to L = {plan.manoeuvre_horizon}" if plan.manoeuvre_horizon
+            else "") + f"), T = {flown_s:g} s, 1 seed")]
     return rows, {}, claims
 
 

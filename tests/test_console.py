@@ -4,7 +4,8 @@ script (not ``python -m``), and ``shadowwing experiments --quick`` with its outp
 Measured 2026-12-15 on 2 shared cores (AMD EPYC, other jobs running):
 ``shadowwing experiments --quick --out DIR`` took 99.7 s wall, 225 MB peak RSS
 (``/usr/bin/time -v``). That run is the slow test below; the default suite runs the
-same command path in-process with tiny mission sizes.
+same command path in-process with tiny mission sizes (tests/test_experiments.py TINY: 1 s
+missions, the manoeuvre built-ins at L = 8).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from importlib import resources
 from pathlib import Path
 
 import pytest
+from test_experiments import TINY
 
 from planner import experiments as ex
 from service import cli
@@ -74,8 +76,6 @@ def _check_experiment_outputs(out: Path, quick_plan: ex.Sizes) -> None:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 1000
 
 
-TINY = ex.Sizes(duration_s=1.0, horizons=(4, 6, 8), pareto_duration_s=1.0,
-                pareto_mu1=(0.3, 0.7), battery_duration_s=1.0, convergence_slots=(0, 1))
 
 
 def test_experiments_quick_command_writes_its_files(tmp_path, monkeypatch, capsys):
