@@ -403,6 +403,15 @@ def _progress(hub: Hub, t0: float, quiet: bool) -> None:
           flush=True)
 
 
+def _last_line(path: Path) -> str:
+    """The last non-empty line a child process wrote (its error, when it exited early)."""
+    try:
+        lines = [ln for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "no log"
+    return lines[-1][-300:] if lines else "no output"
+
+
 def main(args: argparse.Namespace) -> int:
     try:
         scenario = load_scenario(args.scenario)
@@ -426,28 +435,15 @@ def main(args: argparse.Namespace) -> int:
         return 2
     flavor = args.flavor
     mport = free_port(socket.SOCK_DGRAM)
-    zport = free_port(socket.SOCK_STREAM)
-    try:
-        hub = Hub(args.zenoh_config, zport)
-    except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
-        print(f"shadowwing demo: cannot open the Zenoh router: {exc}", file=sys.stderr)
-        return 2
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
     zenoh_file = out / "zenoh-client.json5"
-    zenoh_file.write_text(client_config(hub.connect))
-    sim_cmd = [sys.executable, "-m", "service.cli", "sim", "--flavor", flavor,
-               "--mavlink", f"udpout:127.0.0.1:{mport}", "--scenario", args.scenario,
-               "--zenoh-config", str(zenoh_file), "--airborne",
-               "--start-mode", START_MODE[flavor],
-               "--param", f"{CRUISE_PARAM[flavor]}={scenario.target.speed_m_s}",
-               "--truth-log", str(truth), "--speedup", str(args.speedup), *fault_args]
+    # every check of the user's input before the router opens: its session's threads
+    # would keep a process that returns here alive
     airframe_name = args.airframe or DEMO_AIRFRAME
     try:
         capacity_j = sim_airframe(airframe_name).battery_capacity_j
     except (KeyError, ValueError) as exc:
         print(f"shadowwing demo: {exc}", file=sys.stderr)
         return 2
-    sim_cmd += ["--airframe", airframe_name]
     cfg_path = out / "daemon.toml"
     # The daemon is told the aircraft's battery, as an operator configures it.
     text = daemon_config(scenario, flavor, mport, str(zenoh_file.resolve()), args.strategy,
@@ -457,6 +453,21 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"shadowwing demo: {exc}", file=sys.stderr)
         return 2
+    zport = free_port(socket.SOCK_STREAM)
+    try:
+        hub = Hub(args.zenoh_config, zport)
+    except Exception as exc:  # noqa: BLE001 - zenoh raises its own error types
+        print(f"shadowwing demo: cannot open the Zenoh router: {exc}", file=sys.stderr)
+        return 2
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    zenoh_file.write_text(client_config(hub.connect))
+    sim_cmd = [sys.executable, "-m", "service.cli", "sim", "--flavor", flavor,
+               "--mavlink", f"udpout:127.0.0.1:{mport}", "--scenario", args.scenario,
+               "--zenoh-config", str(zenoh_file), "--airborne",
+               "--start-mode", START_MODE[flavor],
+               "--param", f"{CRUISE_PARAM[flavor]}={scenario.target.speed_m_s}",
+               "--truth-log", str(truth), "--speedup", str(args.speedup), *fault_args]
+    sim_cmd += ["--airframe", airframe_name]
     cfg_path.write_text(text)
     run_cmd = [sys.executable, "-m", "service.cli", "run", "--config", str(cfg_path),
                "--record", str(record_dir)]
@@ -486,10 +497,12 @@ def main(args: argparse.Namespace) -> int:
             time.sleep(0.2)
             now = time.monotonic()
             if daemon.poll() is not None:
-                problems.append(f"the daemon exited with {daemon.returncode} (see daemon.log)")
+                problems.append(f"the daemon exited with {daemon.returncode}: "
+                                f"{_last_line(out / 'daemon.log')} (daemon.log)")
                 break
             if sim.poll() is not None:
-                problems.append(f"the simulator exited with {sim.returncode} (see sim.log)")
+                problems.append(f"the simulator exited with {sim.returncode}: "
+                                f"{_last_line(out / 'sim.log')} (sim.log)")
                 break
             state = hub.latest().get("state")
             if engaged_at is None and state in ("engaged", "fallback"):
@@ -565,6 +578,6 @@ def main(args: argparse.Namespace) -> int:
               f"setpoints {summary.get('setpoints_sent')}, deadline misses "
               f"{summary.get('deadline_misses')}, tracks {summary.get('tracks_received')} "
               f"(rejected {summary.get('tracks_rejected')}) -> {out / 'summary.json'}")
-        for p in problems:
-            print(f"problem: {p}")
+    for p in problems:  # quiet or not: a failed flight says why (on stderr)
+        print(f"shadowwing demo: problem: {p}", file=sys.stderr)
     return 0 if not problems else 1

@@ -42,3 +42,23 @@ def test_demo_tails_in_band(flavor: str, tmp_path: Path) -> None:
     assert sum(summary["tracks_rejected"].values()) == 0, context
     assert summary["daemon_exit"] == 0 and summary["daemon_stop_s"] < 2.0, context
     assert summary["limits"]["sources"]["airspeed_min"].startswith("autopilot"), context
+
+
+@pytest.mark.parametrize("value, code, words", [
+    ("planner.method=nlp", 2, "the value is not TOML"),  # unquoted string
+    ('planner.method="nlp"', 2, "is set by the demo itself"),
+    ("nosection=1", 2, "SECTION.KEY=VALUE"),
+    ("engagement.nosuch=1", 1, "engagement.nosuch: unknown key"),  # the daemon's loader
+], ids=["not-toml", "demo-owned", "no-section", "unknown-key"])
+def test_demo_refuses_a_bad_set_and_exits(value: str, code: int, words: str,
+                                          tmp_path: Path) -> None:
+    """A bad ``--set`` ends the demo at once with the reason on the terminal. The first
+    three are refused before anything starts (a refusal once the Zenoh router was open
+    used to leave the process hanging on its session); an unknown key reaches the daemon,
+    whose strict loader refuses it, and the demo says what the daemon said."""
+    proc = subprocess.run([*_shadowwing(), "demo", "--duration", "5", "--set", value,
+                           "--out", str(tmp_path), "--quiet", "--no-plots"],
+                          capture_output=True, text=True, timeout=120)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == code and words in text, text[-2000:]
+    assert (tmp_path / "sim.log").exists() == (code == 1), text[-2000:]
