@@ -136,7 +136,8 @@ def bench_horizon(scenario: Scenario, horizon: int, slots: int, reference: bool,
 
 def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int,
                   method: str = "sca", warm_start: str = "shift",
-                  reference: str = "sca", nlp_options: Any = None) -> dict[str, Any]:
+                  reference: str = "sca", nlp_options: Any = None,
+                  restart_floor: bool = False) -> dict[str, Any]:
     """The quality gate per slot: at every ``every``-th slot of the real-time closed
     loop (planner ``method`` with ``warm_start``), the executed plan's objective on the
     slot's exact problem (``planner.slotscore.score_plan``) against the plan converged
@@ -144,7 +145,12 @@ def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int,
     REFERENCE_TOL, cap REFERENCE_MAX_ITER), "nlp" (IPOPT from the warm start, tol 1e-6,
     no time limit), "best" (both; the lower objective) or "none" (latency only). Also
     the per-slot latency (wall and CPU) and iteration counts of the planner and how many
-    executed plans broke a hard bound."""
+    executed plans broke a hard bound.
+
+    ``restart_floor`` (method "nlp"): at each sampled slot, a second NLP planner with the
+    same options solves the slot again from the executed plan itself, i.e. from a primal
+    start at the slot's own optimum; its iterations and CPU time are what no primal warm
+    start can beat (key ``restart_floor``)."""
     from planner.slotscore import score_plan
 
     planner = MpcPlanner(scenario.planner, scenario.vehicle, horizon=horizon,
@@ -157,6 +163,15 @@ def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int,
                              options=NlpOptions(solver="ipopt", tol=REFERENCE_TOL,
                                                 warm_duals=False, mu_init=1e-2,
                                                 max_iter=1000))
+    floor_nlp = None
+    if restart_floor:
+        if method != "nlp":
+            raise ValueError("restart_floor measures the NLP planner (method 'nlp')")
+        from planner.nlp import NlpPlanner
+
+        floor_nlp = NlpPlanner(scenario.planner, scenario.vehicle, horizon, mu=planner.mu,
+                               options=planner.nlp.options)
+    floor_iter, floor_cpu = [], []
     gaps, latency, iterations, infeasible, ref_iter = [], [], [], 0, []
     cold_ms, statuses, cpu = None, {}, []
     st, vehicle = scenario.planner, scenario.vehicle
@@ -195,7 +210,23 @@ def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int,
                 refs.append(conv.objective_j)
         if refs:
             gaps.append(_gap(got.objective_j, min(refs)))
+        if floor_nlp is not None:
+            if not floor_iter:  # build its solver outside the measurement
+                floor_nlp.solve(step.state, step.forecast, result.plan.accel_m_s2)
+            t0 = time.process_time()
+            again = floor_nlp.solve(step.state, step.forecast, result.plan.accel_m_s2)
+            floor_cpu.append(time.process_time() - t0)
+            floor_iter.append(again.iterations)
     g = np.array(gaps)
+    floor = None
+    if floor_iter:
+        it = np.array(floor_iter, float)
+        floor = {"samples": len(floor_iter),
+                 "iterations": {"median": float(np.median(it)),
+                                "p95": float(np.percentile(it, 95)), "max": int(it.max())},
+                 "cpu_ms": latency_stats_ms(floor_cpu),
+                 "cpu_ms_per_iteration_median": float(np.median(
+                     1e3 * np.array(floor_cpu) / np.maximum(it, 1)))}
     return {"horizon": horizon, "every": every, "samples": len(gaps), "method": method,
             "warm_start": warm_start, "reference": reference,
             "objective_gap": {"min": float(np.min(g)), "median": float(np.median(g)),
@@ -208,7 +239,7 @@ def per_slot_gaps(scenario: Scenario, horizon: int, slots: int, every: int,
                            "max": int(max(iterations or [0]))},
             "reference_sca_iterations_median": float(np.median(ref_iter)) if ref_iter
             else None,
-            "cold_start_ms": cold_ms, "statuses": statuses,
+            "cold_start_ms": cold_ms, "statuses": statuses, "restart_floor": floor,
             "gaps": [float(x) for x in gaps],
             "infeasible_plans": infeasible}
 
@@ -468,6 +499,9 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--nlp-objective-scale", type=float, default=None,
                         help="fatrop's objective factor (default: NlpOptions')")
     parser.add_argument("--nlp-cold-start", choices=("sca", "nlp"), default="sca")
+    parser.add_argument("--restart-floor", action="store_true",
+                        help="(nlp) also solve each sampled slot again from its own "
+                             "executed plan: the iterations no primal warm start can beat")
     parser.add_argument("--time-budget", type=float, default=None)
     parser.add_argument("--no-budget", action="store_true")
     parser.add_argument("--json", default=None)
@@ -503,8 +537,12 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
         if args.json:
             _write(args.json, row)
         return 0
+    if args.restart_floor and args.method != "nlp":
+        print("python -m service.bench: error: --restart-floor needs --method nlp",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
     row = per_slot_gaps(rt, args.horizon, args.slots, args.every, args.method,
-                        args.warm_start, args.reference, nlp_options)
+                        args.warm_start, args.reference, nlp_options, args.restart_floor)
     row["nlp_options"] = None if nlp_options is None else dataclasses.asdict(nlp_options)
     row["time_budget_s"] = rt.planner.time_budget_s
     row["sca_max_iter"] = rt.planner.sca_max_iter

@@ -105,13 +105,20 @@ def test_per_slot_nlp_planner_against_nlp_reference():
 
     scenario = bench.realtime_scenario(load_scenario("paper-linear"), None, None, None, True)
     row = bench.per_slot_gaps(scenario, horizon=12, slots=5, every=2, method="nlp",
-                              warm_start="track", reference="nlp")
+                              warm_start="track", reference="nlp", restart_floor=True)
     assert row["samples"] == 2 and row["infeasible_plans"] == 0
     assert row["method"] == "nlp" and row["warm_start"] == "track"
     assert abs(row["objective_gap"]["median"]) < 0.05
     assert row["latency_ms"]["median"] > 0 and row["iterations"]["max"] >= 1
+    # the interior point restarted at the slot's own optimum still iterates (it keeps no
+    # multipliers and starts its barrier afresh): the floor docs/bench.md measures
+    floor = row["restart_floor"]
+    assert floor["samples"] == 2 and floor["iterations"]["median"] >= 1, floor
+    assert floor["cpu_ms"]["median"] > 0, floor
 
 
 def test_per_slot_main_rejects_bad_flags(capsys):
     assert bench._per_slot_main(["--horizon", "1"]) == bench.EXIT_BAD_INPUT
     assert "--horizon >= 2" in capsys.readouterr().err
+    assert bench._per_slot_main(["--restart-floor"]) == bench.EXIT_BAD_INPUT
+    assert "--restart-floor needs --method nlp" in capsys.readouterr().err
