@@ -311,8 +311,9 @@ class ControlLoop:
             # every time ratcheted the speed up (a flight of 2026-12-16 went to 30 m/s and
             # flew past the target). The cause named then, the along-track law comparing a
             # stale position with the plan, is mended in the adapters since 2026-12-17
-            # (Adapter.step carries the state to the command time); the factor stays until
-            # the rejoin flight has been measured without it.
+            # (Adapter.step carries the state to the command time), yet the factor is still
+            # needed: without it the slow rejoin flight ran past the target again and ended
+            # 962 m off (docs/daemon.md, measured 2026-12-17).
             widen = REJOIN_TOLERANCE_FACTOR if self.plan.status is PlanStatus.REJOIN else 1.0
             try:
                 prev = reference_at(self.plan.plan, self.plan_t0_s, self.slot_s, t0)
