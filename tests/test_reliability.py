@@ -9,7 +9,8 @@ Pilot takeover is not repeated here: tests/test_daemon_e2e.py
 (test_pilot_takeover_stops_commanding_and_is_not_fought) flies it.
 
 One flight per fixture, 30-52 s engaged, ArduPlane flavour unless said; flights run
-one at a time (the machine's two cores are shared). New faults ride on an existing
+one at a time (the machine's two cores are shared; this module is in the suite's
+real-time xdist group, tests/conftest.py). New faults ride on an existing
 flight where they can (the peer loss on the track-fault flight, the track load on the
 flood flight) to keep the suite short.
 """
