@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import pytest
 
+# processes on loopback with timing that matters (flights, MAVLink and Zenoh peers), and
+# test_console's experiments, whose pool takes both cores
 REAL_TIME_MODULES = frozenset({
-    "test_cli_flags", "test_console", "test_daemon_config", "test_daemon_e2e",
-    "test_daemon_mavlink", "test_daemon_zenoh", "test_dashboard", "test_demo",
-    "test_export", "test_fuzz", "test_mavlink2", "test_outputs", "test_reliability",
-    "test_security", "test_sim_fidelity_wire", "test_sim_mavlink", "test_systemd",
-    "test_target_zenoh",
+    "test_console", "test_daemon_e2e", "test_daemon_mavlink", "test_daemon_zenoh",
+    "test_dashboard", "test_demo", "test_mavlink2", "test_reliability", "test_security",
+    "test_sim_fidelity_wire", "test_sim_mavlink", "test_systemd", "test_target_zenoh",
 })
 
 
