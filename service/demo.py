@@ -466,8 +466,8 @@ def main(args: argparse.Namespace) -> int:
                "--zenoh-config", str(zenoh_file), "--airborne",
                "--start-mode", START_MODE[flavor],
                "--param", f"{CRUISE_PARAM[flavor]}={scenario.target.speed_m_s}",
-               "--truth-log", str(truth), "--speedup", str(args.speedup), *fault_args]
-    sim_cmd += ["--airframe", airframe_name]
+               "--truth-log", str(truth), "--speedup", str(args.speedup),
+               "--airframe", airframe_name, *fault_args]
     cfg_path.write_text(text)
     run_cmd = [sys.executable, "-m", "service.cli", "run", "--config", str(cfg_path),
                "--record", str(record_dir)]

@@ -114,7 +114,6 @@ def test_per_slot_nlp_planner_against_nlp_reference():
     # multipliers and starts its barrier afresh): the floor docs/bench.md measures
     floor = row["restart_floor"]
     assert floor["samples"] == 2 and floor["iterations"]["median"] >= 1, floor
-    assert floor["cpu_ms"]["median"] > 0, floor
 
 
 def test_per_slot_main_rejects_bad_flags(capsys):

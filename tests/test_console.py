@@ -76,8 +76,6 @@ def _check_experiment_outputs(out: Path, quick_plan: ex.Sizes) -> None:
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 1000
 
 
-
-
 def test_experiments_quick_command_writes_its_files(tmp_path, monkeypatch, capsys):
     """``shadowwing experiments --quick`` through cli.main, with the quick sizes shrunk
     to 1 s missions so that the default suite stays short."""

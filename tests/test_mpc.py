@@ -120,7 +120,6 @@ def test_nlp_reaches_the_converged_sca_objective_on_one_slot():
     assert got.objective_j <= ref.objective_j + 0.01 * abs(ref.objective_j)
 
 
-
 def _stuck_slot():
     """A slot of manoeuvre-stop-go (seed 1, t = 26 s, no deadline) captured with the
     planner's memory (tests/data/stuck_slot.npz): the target has set off west at 10 m/s

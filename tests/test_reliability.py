@@ -595,11 +595,10 @@ def test_battery_reserve_breach_takes_the_configured_action_and_says_so(solver_f
     # A projection acts before the reserve is reached: the true battery at the breach is
     # still above it. How soon after the sag depends on the flight: a monitor faster than
     # its cheapest speed can slow down and ride on the harvest for a while (2026-12-17:
-    # from 16.3 to 14.4 m/s over 8.4 s, 56 J used, 143 J left), one at its cruise speed
-    # projects the breach within about a second.
+    # from 16.3 to 14.4 m/s over 8.4 s, 56 J used, 143 J left; docs/reliability.md).
     truth = f.truth()
-    at = np.searchsorted(truth["unix_s"], breach[0][0])
-    reserve_j = f.capacity_j * (1.0 - load_scenario("demo").vehicle.battery.consumable_fraction)
+    at = min(int(np.searchsorted(truth["unix_s"], breach[0][0])), len(truth["unix_s"]) - 1)
+    reserve_j = f.capacity_j * (1.0 - f.scenario.vehicle.battery.consumable_fraction)
     assert 0.0 <= breach[0][0] - sag["unix_s"] < 15.0, (breach, sag)
     assert truth["battery_j"][at] > reserve_j, (truth["battery_j"][at], reserve_j)
     announced = [s for s in f.statuses if s.get("state") == "disengaged"]
