@@ -205,11 +205,14 @@ def test_plan_geodetic_round_trip():
     assert doc["slot_s"] == 0.2 and doc["status"] == "converged" and doc["iterations"] == 4
     assert doc["plan_t0_s"] == stamp - 0.05
     assert len(doc["points"]) == len(enu) and len(doc["forecast"]) == len(enu)
-    # Geodetic values against an independent pymap3d conversion: within 1e-6 deg.
+    # Geodetic values against an independent pymap3d conversion: the point lies at the
+    # plan's east/north (its foot at home's altitude, on home's tangent plane), at the
+    # plan's height above home.
     for row, point in zip(enu, doc["points"], strict=True):
-        lat, lon, alt = pymap3d.enu2geodetic(*row, *HOME.as_tuple())
-        assert abs(point["lat_deg"] - lat) < 1e-6 and abs(point["lon_deg"] - lon) < 1e-6
-        assert abs(point["alt_m"] - alt) < 1e-3
+        e, n, _ = pymap3d.geodetic2enu(point["lat_deg"], point["lon_deg"], HOME.alt_m,
+                                       *HOME.as_tuple())
+        assert abs(e - row[0]) < 1e-3 and abs(n - row[1]) < 1e-3
+        assert abs(point["alt_m"] - (HOME.alt_m + row[2])) < 1e-3
     # And back into the local frame: millimetres.
     back = np.array([to_local(HOME, p["lat_deg"], p["lon_deg"], p["alt_m"])
                      for p in doc["forecast"]])

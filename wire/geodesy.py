@@ -1,12 +1,9 @@
 """Geodetic <-> local frame conversions about a home origin, done once at the edges.
 
-The planner's frame is local ENU: x east, y north, z up, metres about ``Home``
-(latitude, longitude in degrees, altitude AMSL in metres). MAVLink speaks geodetic
-(GLOBAL_POSITION_INT, DO_REPOSITION, HOME_POSITION) and local NED (LOCAL_POSITION_NED,
-SET_POSITION_TARGET_LOCAL_NED); these helpers are the only place either is turned into
-the planner's frame. pymap3d does the ellipsoid maths (WGS-84); it treats heights as
-ellipsoidal, and we pass AMSL heights through unchanged on both sides, so the
-conversion is self-consistent (the geoid offset cancels about a local home).
+The planner's frame is local-level ENU about ``Home``: x east and y north on the tangent
+plane at home (pymap3d, WGS-84), z the height above home (altitude AMSL minus home's).
+Heights are what autopilots fly and what altitude bounds mean; a tangent-plane z would sit
+d^2 / 2R below a constant altitude at distance d (7.8 m at 10 km). See docs/formats.md.
 """
 
 from __future__ import annotations
@@ -64,24 +61,30 @@ class Home:
 # field ArduPilot's SITL starts at by default (CMAC, Canberra; "CMAC" in
 # Tools/autotest/locations.txt of the ArduPilot tree), altitude AMSL.
 DEFAULT_HOME = Home(-35.363261, 149.165230, 584.0)
+EARTH_RADIUS_M = 6371008.8  # mean radius: only the first guess of to_geodetic uses it
 
 
 def to_local(home: Home, lat_deg: float, lon_deg: float,
              alt_m: float) -> tuple[float, float, float]:
-    """Geodetic (alt AMSL) -> (east_m, north_m, up_m) about ``home``."""
+    """Geodetic (alt AMSL) -> (east_m, north_m, up_m) about ``home``: east and north of
+    the point's foot at home's altitude, up its height above home."""
     if not (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)):
         raise GeodesyError(f"non-finite position {lat_deg!r}, {lon_deg!r}, {alt_m!r}")
     if abs(lat_deg) > 90 or abs(lon_deg) > 180:
         raise GeodesyError(f"latitude/longitude out of range: {lat_deg!r}, {lon_deg!r}")
-    e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, *home.as_tuple())
-    return float(e), float(n), float(u)
+    e, n, _ = pymap3d.geodetic2enu(lat_deg, lon_deg, home.alt_m, *home.as_tuple())
+    return float(e), float(n), float(alt_m - home.alt_m)
 
 
 def to_geodetic(home: Home, east_m: float, north_m: float,
                 up_m: float) -> tuple[float, float, float]:
-    """(east_m, north_m, up_m) about ``home`` -> (lat_deg, lon_deg, alt_m AMSL)."""
-    lat, lon, alt = pymap3d.enu2geodetic(east_m, north_m, up_m, *home.as_tuple())
-    return float(lat), float(lon), float(alt)
+    """(east_m, north_m, up_m) about ``home`` -> (lat_deg, lon_deg, alt_m AMSL), the exact
+    inverse of ``to_local``: the foot's tangent-plane height is found by iteration."""
+    u = -(east_m * east_m + north_m * north_m) / (2.0 * EARTH_RADIUS_M)
+    for _ in range(4):  # d alt / d u is 1 to within 1e-5 near home: converges in two
+        lat, lon, foot_alt = pymap3d.enu2geodetic(east_m, north_m, u, *home.as_tuple())
+        u += home.alt_m - float(foot_alt)
+    return float(lat), float(lon), float(home.alt_m + up_m)
 
 
 def ned_to_enu(north: float, east: float, down: float) -> tuple[float, float, float]:

@@ -350,12 +350,21 @@ class AdapterConfig(_Checked):
                              choices=("position", "attitude"))
     latency_s: float = _key(0.1, "link + autopilot latency the setpoint is advanced by",
                             ge=0, le=2)
-    replan_tolerance_m: float = _key(5.0, "a slot is planned from the previous plan's state "
-                                     "while the aircraft is within this distance of it "
-                                     "(else from the measured state); 0 = always measured",
-                                     ge=0, le=100)
-    replan_tolerance_m_s: float = _key(3.0, "... and within this speed difference", ge=0,
-                                       le=50)
+    replan_tolerance_m: float = _key(5.0, "a slot is planned from the previous plan's "
+                                     "horizontal state while the aircraft is within this "
+                                     "horizontal distance of it (else from the measured "
+                                     "one); 0 = always measured", ge=0, le=100)
+    replan_tolerance_m_s: float = _key(3.0, "... and within this horizontal speed "
+                                       "difference", ge=0, le=50)
+    replan_tolerance_up_m: float = _key(10.0, "the vertical state likewise, within this "
+                                        "height difference (above the TECS wander of a "
+                                        "real ArduPlane: up to 7.3 m)", ge=0, le=100)
+    replan_tolerance_vz_m_s: float = _key(6.0, "... and within this vertical speed "
+                                          "difference (TECS swings reach 5.3 m/s)",
+                                          ge=0, le=50)
+    target_clearance_m: float = _key(1.0, "altitude commands stay at least this far above "
+                                     "the target's predicted height (and inside "
+                                     "[planner.z_min_m, planner.z_max_m])", ge=0, le=100)
     band_margin_m: float = _key(5.0, "the planner plans inside the mission's distance band "
                                 "tightened by this much at both ends, room for the "
                                 "autopilot's tracking error (the band is judged untightened)",

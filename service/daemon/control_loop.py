@@ -38,7 +38,7 @@ from service.daemon.limits import (
     envelope_from,
     limits_summary,
     planning_airframe,
-    start_velocity_in_range,
+    start_state_in_bounds,
 )
 from service.daemon.planner_worker import PlannerWorker, PlanReply, PlanRequest
 from service.daemon.vehicle import Envelope, VehicleState
@@ -52,7 +52,7 @@ PARAMS_WAIT_S = 10.0  # plan with the configured model alone if the autopilot st
 # to the worker, the forecast and the reply's trip back
 COLD_LEAD_MARGIN_S = 0.4
 REJOIN_TOLERANCE_FACTOR = 4.0  # the replan tolerances while the plan is a rejoin plan
-ALT_GATE_MARGIN_M = 30.0  # setpoint heights allowed this far outside [z_min_m, z_max_m]
+ALT_GATE_TOLERANCE_M = 0.01  # the gate admits heights this far outside [z_min_m, z_max_m]
 
 
 def planning_settings(settings: PlannerSettings, band_margin_m: float) -> PlannerSettings:
@@ -154,7 +154,7 @@ class ControlLoop:
         self.flavor: str | None = None
         self.home: Home | None = None
         self.envelope: Envelope | None = None
-        self._start_speed_held = False  # logged once: the plan's start speed was held
+        self._start_held = False  # logged once: the plan's start was held inside the bounds
         self._planning_airframe = None  # the airframe the planner was configured with
         self.adapter = None
         self.decision = Decision(State.IDLE, command=False, reason="starting")
@@ -174,6 +174,7 @@ class ControlLoop:
         self._last_track_stamp = -math.inf
         self._last_track_local: np.ndarray | None = None
         self._mode_request_pending = False
+        self._up_floor_m = math.nan  # the target's predicted height + target_clearance_m
         self._commanding = False
         self._reserve_done = False
         self._params_wait_from: float | None = None
@@ -234,15 +235,18 @@ class ControlLoop:
             complete = self.mav.params_complete()
             if complete or now - self._params_wait_from > PARAMS_WAIT_S:
                 params = self.mav.params()
-                self.envelope = envelope_from(self.flavor, params, self.cfg.vehicle.airframe)
+                p = self.cfg.planner
+                self.envelope = replace(envelope_from(self.flavor, params,
+                                                      self.cfg.vehicle.airframe),
+                                        up_min_m=p.z_min_m, up_max_m=p.z_max_m)
                 if not complete:
                     log.warning("autopilot parameters incomplete after %.0f s: %s",
                                 PARAMS_WAIT_S, sorted(params))
                 log.info("envelope in force: %s", limits_summary(self.envelope))
                 if hasattr(self.mav, "set_envelope"):  # the last gate before the wire
-                    p = self.cfg.planner
-                    self.mav.set_envelope(self.envelope, up_min_m=p.z_min_m - ALT_GATE_MARGIN_M,
-                                          up_max_m=p.z_max_m + ALT_GATE_MARGIN_M)
+                    self.mav.set_envelope(self.envelope,
+                                          up_min_m=p.z_min_m - ALT_GATE_TOLERANCE_M,
+                                          up_max_m=p.z_max_m + ALT_GATE_TOLERANCE_M)
         if self.envelope is not None and self.home is not None and self._configuring is None:
             self._planning_airframe = airframe = planning_airframe(self.cfg.vehicle.airframe,
                                                                    self.envelope)
@@ -300,42 +304,20 @@ class ControlLoop:
         pos = v.position_m + v.velocity_m_s * dt  # the measured state carried to t0
         vel = v.velocity_m_s
         self._start_from = "measured"
-        if not cold:
-            # Replan from the previous plan's state at t0 while the aircraft is close to
-            # it: the plan then stays self-consistent and the adapter's feedback removes
-            # the tracking error. Re-anchoring on the measured state every slot would let
-            # each plan postpone what the slow loops of the autopilot did not yet do.
-            a = self.cfg.adapter
-            # While rejoining, the tolerance is wider: at rejoin speeds the airspeed loop ran
-            # a few metres ahead of the plan, and re-anchoring the closing profile on it
-            # every time ratcheted the speed up (a flight of 2026-12-16 went to 30 m/s and
-            # flew past the target). The cause named then, the along-track law comparing a
-            # stale position with the plan, is mended in the adapters since 2026-12-17
-            # (Adapter.step carries the state to the command time), yet the factor is still
-            # needed: without it the slow rejoin flight ran past the target again and ended
-            # 962 m off (docs/daemon.md, measured 2026-12-17).
-            widen = REJOIN_TOLERANCE_FACTOR if self.plan.status is PlanStatus.REJOIN else 1.0
-            try:
-                prev = reference_at(self.plan.plan, self.plan_t0_s, self.slot_s, t0)
-            except SetpointError:
-                prev = None
-            if (prev is not None and not prev.beyond_horizon
-                    and np.linalg.norm(prev.position_m - pos) <= widen * a.replan_tolerance_m
-                    and np.linalg.norm(prev.velocity_m_s - vel)
-                    <= widen * a.replan_tolerance_m_s):
-                pos, vel = prev.position_m, prev.velocity_m_s
-                self._start_from = "plan"
+        if not cold and self.plan.status is not PlanStatus.FALLBACK:
+            pos, vel = self._anchor_on_plan(t0, pos, vel)
         af = self._planning_airframe
-        if self._start_from == "measured" and af is not None:
-            held = start_velocity_in_range(vel, af)
-            if held is not vel:
-                if not self._start_speed_held:
-                    log.info("plan starts at %.2f m/s instead of the measured %.2f m/s: the "
-                             "planner's speed range is [%.2f, %.2f] m/s",
-                             float(np.linalg.norm(held)), float(np.linalg.norm(vel)),
-                             af.v_min_m_s, af.v_max_m_s)
-                self._start_speed_held = True
-                vel = held
+        if af is not None:
+            p = self.cfg.planner
+            held_pos, held = start_state_in_bounds(pos, vel, af, p.z_min_m, p.z_max_m)
+            if not (np.allclose(held, vel) and np.allclose(held_pos, pos)):
+                if not self._start_held:
+                    log.info("plan starts at %.1f m, %.2f m/s (vertical %.2f) instead of the "
+                             "measured %.1f m, %.2f m/s (%.2f): the planner's bounds",
+                             held_pos[2], float(np.linalg.norm(held)), held[2], pos[2],
+                             float(np.linalg.norm(vel)), vel[2])
+                self._start_held = True
+                pos, vel = held_pos, held
         if cold:
             shift = self.horizon
         else:
@@ -359,6 +341,37 @@ class ControlLoop:
         self._pending_boundaries = 0
         self._submitted_s = now
         self.forecast = forecast
+
+    def _anchor_on_plan(self, t0: float, pos: np.ndarray, vel: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """The start taken from the previous plan's state at ``t0``, channel by channel,
+        where the aircraft is close to it: the plan stays self-consistent and the
+        adapter's feedback removes the tracking error. The horizontal and the vertical
+        channel are compared apart, since TECS swings the vertical speed by metres per
+        second whenever the speed demand changes (docs/daemon.md, replanning)."""
+        a = self.cfg.adapter
+        # while rejoining the tolerances are wider (docs/daemon.md, rejoin)
+        widen = REJOIN_TOLERANCE_FACTOR if self.plan.status is PlanStatus.REJOIN else 1.0
+        try:
+            prev = reference_at(self.plan.plan, self.plan_t0_s, self.slot_s, t0)
+        except SetpointError:
+            return pos, vel
+        if prev.beyond_horizon:
+            return pos, vel
+        dp, dv = prev.position_m - pos, prev.velocity_m_s - vel
+        horizontal = (math.hypot(dp[0], dp[1]) <= widen * a.replan_tolerance_m
+                      and math.hypot(dv[0], dv[1]) <= widen * a.replan_tolerance_m_s)
+        vertical = (abs(dp[2]) <= widen * a.replan_tolerance_up_m
+                    and abs(dv[2]) <= widen * a.replan_tolerance_vz_m_s)
+        pos, vel = pos.copy(), vel.copy()
+        if horizontal:
+            pos[:2], vel[:2] = prev.position_m[:2], prev.velocity_m_s[:2]
+        if vertical:
+            pos[2], vel[2] = prev.position_m[2], prev.velocity_m_s[2]
+        self._start_from = {(True, True): "plan", (True, False): "measured-vertical",
+                            (False, True): "measured-horizontal",
+                            (False, False): "measured"}[(horizontal, vertical)]
+        return pos, vel
 
     def _collect(self, now: float) -> None:
         fut = self._pending
@@ -452,6 +465,7 @@ class ControlLoop:
                 self.message = f"planner build failed: {exc}"
         self.vehicle = self.mav.state()
         self._ingest_track(now)
+        self._update_up_floor(now)
         self._collect(now)
         commands = self.zen.drain_commands()
         previous = self.state
@@ -519,8 +533,15 @@ class ControlLoop:
             return
         if v is None or not v.finite or self.envelope is None or self.plan is None:
             return
-        if not self._commanding:
-            for cmd in self.adapter.start(now, v, self.envelope):
+        if self._mode_request_pending and not self.adapter.stream_before_mode_request:
+            self._send(SetMode(self.command_mode()))  # before any command the mode gates
+            self._mode_request_pending = False
+        if self.adapter.commands_need_mode and not self.in_command_mode(v):
+            self._commanding = False  # ArduPlane answers FAILED outside GUIDED: wait for it
+            return
+        envelope = self._command_envelope()
+        if not self._commanding:  # start() resets the resends: all is sent again at once
+            for cmd in self.adapter.start(now, v, envelope):
                 self._send(cmd)
             self._commanding = True
         if self.decision.standoff:
@@ -533,17 +554,29 @@ class ControlLoop:
                 return reference_at(plan, t0, self.slot_s, t + latency)
 
             try:
-                cmds = self.adapter.step(now, v, ref, self.envelope)
+                cmds = self.adapter.step(now, v, ref, envelope)
             except SetpointError as exc:
                 log.error("no setpoint from the plan: %s", exc)
                 cmds = []
         for cmd in cmds:
             if self._send(cmd):
                 self.stats.setpoints_sent += 1
-        if self._mode_request_pending and (self.stats.setpoints_sent > 0 or
-                                           not self.adapter.stream_before_mode_request):
-            self._send(SetMode(self.command_mode()))
+        if self._mode_request_pending and self.stats.setpoints_sent > 0:
+            self._send(SetMode(self.command_mode()))  # PX4: after the first setpoints
             self._mode_request_pending = False
+
+    def _command_envelope(self) -> Envelope:
+        """The envelope with the altitude floor raised to clear the target's predicted
+        height (computed once a slot in ``tick``)."""
+        floor = self._up_floor_m
+        if not math.isfinite(floor) or floor <= self.envelope.up_min_m:
+            return self.envelope
+        return replace(self.envelope, up_min_m=min(floor, self.envelope.up_max_m))
+
+    def _update_up_floor(self, now: float) -> None:
+        target = self.target_now(now) if self.predictor.ready else None
+        self._up_floor_m = (float(target[2]) + self.cfg.adapter.target_clearance_m
+                            if target is not None else math.nan)
 
     def _standoff_commands(self, now: float) -> list[Command]:
         """Loiter about the last prediction at the standoff radius, 10 m above the
@@ -551,7 +584,8 @@ class ControlLoop:
         target = self.target_now(now)
         if target is None:
             return []
-        up = max(float(target[2]), self.cfg.planner.z_min_m) + 10.0
+        up = min(max(float(target[2]), self.cfg.planner.z_min_m) + 10.0,
+                 self.cfg.planner.z_max_m)
         return self.adapter.standoff(now, float(target[0]), float(target[1]), up,
                                      self.cfg.engagement.standoff_radius_m)
 

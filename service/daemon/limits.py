@@ -45,6 +45,9 @@ PARAM_NAMES = {
 SPEED_MARGIN_M_S = 1.0  # plan this far inside the autopilot's airspeed limits
 # a plan from the measured state starts with its speed this far inside the planner's range
 START_SPEED_MARGIN_M_S = 0.05
+START_UP_MARGIN_M = 0.05  # ... and its height this far inside [z_min, z_max]
+# share of the acceleration bound a start's vertical speed may need to stop short of a bound
+START_PULLOUT_SHARE = 0.5
 
 
 def _param(params: dict[str, float], name: str) -> float | None:
@@ -131,6 +134,34 @@ def start_velocity_in_range(velocity_m_s: np.ndarray, airframe: FixedWingSetting
     lo = airframe.v_min_m_s + START_SPEED_MARGIN_M_S
     return clip_speed(np.asarray(velocity_m_s, dtype=float), lo,
                       max(lo, airframe.v_max_m_s - START_SPEED_MARGIN_M_S))
+
+
+def start_state_in_bounds(position_m: np.ndarray, velocity_m_s: np.ndarray,
+                          airframe: FixedWingSettings, z_min_m: float, z_max_m: float
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """A plan's start inside the planner's hard bounds: the height inside [z_min_m,
+    z_max_m], the speed inside the planning ``airframe``'s range, the vertical speed
+    inside its climb and dive limits and slow enough to stop short of the floor and
+    the ceiling (horizontal speed rescaled to keep the speed). TECS lets a real aircraft
+    wander metres below the floor; a start there makes every plan infeasible."""
+    pos = np.array(position_m, dtype=float)
+    lo, hi = z_min_m + START_UP_MARGIN_M, max(z_min_m + START_UP_MARGIN_M,
+                                              z_max_m - START_UP_MARGIN_M)
+    pos[2] = min(max(pos[2], lo), hi)
+    vel = np.array(start_velocity_in_range(velocity_m_s, airframe), dtype=float)
+    speed = float(np.linalg.norm(vel))
+    if not (math.isfinite(speed) and speed > 0.0):
+        return pos, vel
+    a = START_PULLOUT_SHARE * airframe.a_max_m_s2
+    up_max = min(airframe.sin_climb_max * speed, math.sqrt(2.0 * a * max(z_max_m - pos[2], 0)))
+    down_max = min(airframe.sin_dive_max * speed, math.sqrt(2.0 * a * max(pos[2] - z_min_m, 0)))
+    vz = min(max(vel[2], -down_max), up_max)
+    if vz != vel[2]:
+        horizontal = float(np.hypot(vel[0], vel[1]))
+        scale = math.sqrt(max(speed * speed - vz * vz, 0.0)) / horizontal if horizontal > 0 \
+            else 0.0
+        vel = np.array([vel[0] * scale, vel[1] * scale, vz])
+    return pos, vel
 
 
 def limits_summary(envelope: Envelope) -> dict:

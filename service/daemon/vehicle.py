@@ -84,5 +84,13 @@ class Envelope:
     pitch_max_deg: float
     pitch_min_deg: float  # negative: nose down
     loiter_radius_m: float
+    # the altitude window commands stay in, metres above home: the planner's
+    # [z_min_m, z_max_m], the floor raised to clear the target (control_loop)
+    up_min_m: float = -math.inf
+    up_max_m: float = math.inf
     params: dict[str, float] = field(default_factory=dict)  # raw autopilot values read
     sources: dict[str, str] = field(default_factory=dict)  # limit -> "autopilot NAME" | "config"
+
+    def clamp_up_m(self, up_m: float) -> float:
+        """``up_m`` inside the altitude window."""
+        return min(max(up_m, self.up_min_m), max(self.up_min_m, self.up_max_m))

@@ -65,7 +65,11 @@ class GuidedTuning:
     alt_refresh_s: float = 2.0
     alt_lead_s: float = 1.0  # the reference altitude is taken this far ahead
     min_up_m: float = 5.0  # never command an altitude below this (z = 0 is DENIED)
-    climb_rate_m_s: float = 0.0  # GUIDED_CHANGE_ALTITUDE rate; 0: the autopilot's own
+    # GUIDED_CHANGE_ALTITUDE rate: the gap to close over alt_lead_s, inside these bounds.
+    # Rate 0 is a step at the maximum rate (GCS_MAVLink_Plane.cpp); 5 m/s is the default
+    # TECS_CLMB_MAX and TECS_SINK_MAX (libraries/AP_TECS/AP_TECS.cpp).
+    climb_rate_min_m_s: float = 1.0
+    climb_rate_max_m_s: float = 5.0
     altitude_via_global_target: bool = False  # SET_POSITION_TARGET_GLOBAL_INT instead
     # The along-track law's reference speed and direction this far ahead (overrides
     # SpeedTuning's 0.5 s): TECS follows an airspeed demand with a lag of seconds.
@@ -77,6 +81,7 @@ class _Guided(Adapter):
     """Speed and altitude channels shared by the GUIDED strategies."""
 
     flavor = "ardupilot"
+    commands_need_mode = True
     sends_altitude = True  # False when the strategy's DO_REPOSITION carries the altitude
 
     def __init__(self, tune) -> None:
@@ -103,12 +108,15 @@ class _Guided(Adapter):
             out.append(ChangeSpeed(airspeed))
             self._speed_resend.sent(now_s, airspeed)
         if self.sends_altitude:
-            r = ref(now_s + self.tune.alt_lead_s)
-            up = round(max(r.up_m, self.tune.min_up_m), 1)
+            t = self.tune
+            r = ref(now_s + t.alt_lead_s)
+            up = env.clamp_up_m(round(max(r.up_m, t.min_up_m), 2))
             if self._alt_resend.due(now_s, up):
+                rate = min(max(abs(up - state.up_m) / t.alt_lead_s, t.climb_rate_min_m_s),
+                           t.climb_rate_max_m_s)
                 out.append(GlobalAltitudeTarget(r.east_m, r.north_m, up)
-                           if self.tune.altitude_via_global_target
-                           else ChangeAltitude(up, self.tune.climb_rate_m_s))
+                           if t.altitude_via_global_target
+                           else ChangeAltitude(up, round(rate, 2)))
                 self._alt_resend.sent(now_s, up)
         return out
 

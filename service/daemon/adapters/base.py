@@ -310,10 +310,14 @@ class Adapter:
     # True where the autopilot refuses the command mode until a setpoint stream runs
     # (PX4 OFFBOARD): the loop then asks for the mode only after a first setpoint.
     stream_before_mode_request: bool = False
+    # True where the commands are refused outside the command mode (ArduPlane GUIDED):
+    # the loop sends none before the mode is confirmed, then starts the adapter afresh.
+    commands_need_mode: bool = False
     standoff_refresh_s: float = 2.0  # an ACKed standoff command is resent this often
 
     def __init__(self) -> None:
         self.last_state: VehicleState | None = None
+        self.last_envelope: Envelope | None = None
         self._standoff_sent_s = -math.inf
 
     def standoff(self, now_s: float, east_m: float, north_m: float, up_m: float,
@@ -333,6 +337,7 @@ class Adapter:
         if not (math.isfinite(now_s) and state.finite and envelope_ok(envelope)):
             self._reset()
             return []
+        self.last_envelope = envelope
         return self._checked(lambda: self._start(now_s, state, envelope), envelope)
 
     def step(self, now_s: float, state: VehicleState, ref: Reference,
@@ -343,6 +348,7 @@ class Adapter:
         if not (math.isfinite(now_s) and state.finite and envelope_ok(envelope)):
             return []
         self.last_state = state
+        self.last_envelope = envelope
         here = state.carried_to(now_s, STATE_CARRY_MAX_S)
         return self._checked(lambda: self._step(now_s, here, ref, envelope), envelope)
 
@@ -359,6 +365,10 @@ class Adapter:
             commands = make()
         except (SetpointError, CommandError, ValueError, ZeroDivisionError):
             return []  # a reference that cannot be evaluated gives no command at all
+        window = envelope or self.last_envelope
+        if window is not None:  # every height inside the altitude window, stop() included
+            commands = [replace(c, up_m=window.clamp_up_m(c.up_m))
+                        if getattr(c, "up_m", None) is not None else c for c in commands]
         for cmd in commands:
             try:
                 check_finite(cmd)
