@@ -105,7 +105,7 @@ _SECTIONS = {"scenario", "planner", "fixed_wing", "solar", "battery", "home", "r
 
 
 def scenario_from_mapping(data: dict[str, Any], default_name: str = "custom") -> Scenario:
-    """Build a Scenario from a parsed TOML document (see README, "Scenario files")."""
+    """Build a Scenario from a parsed TOML document (docs/scenarios.md)."""
     if not isinstance(data, dict):
         raise SettingsError(f"a scenario must be a table of sections, got {data!r}")
     unknown = sorted(str(k) for k in set(data) - _SECTIONS)

@@ -162,7 +162,7 @@ def _model_check(log: MissionLog, battery_j: np.ndarray) -> dict[str, Any] | Non
 
 def summarize(log: MissionLog, scenario: Scenario, airframe: str = Airframe.FIXED_WING,
               mu: tuple[float, float] | None = None) -> dict[str, Any]:
-    """Summary of a mission as plain JSON-ready values (keys documented in README.md).
+    """Summary of a mission as plain JSON-ready values (keys documented in docs/scenarios.md).
 
     ``mu`` are the disguise weights to score with (default: the scenario's); pass the
     same weights for every scheme to compare them (the No-Disguise scheme is scored
