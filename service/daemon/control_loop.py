@@ -19,9 +19,8 @@ import asyncio
 import logging
 import math
 import time
-from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +39,10 @@ from service.daemon.limits import (
     planning_airframe,
     start_state_in_bounds,
 )
+from service.daemon.loop_stats import LoopStats, unix_monotonic
+from service.daemon.plan_start import start_from_plan
 from service.daemon.planner_worker import PlannerWorker, PlanReply, PlanRequest
+from service.daemon.record import slot_line
 from service.daemon.vehicle import Envelope, VehicleState
 from wire.geodesy import GeodesyError, Home, to_local
 from wire.modes import COMMAND_MODE, FLAVORS, LOITER_MODE, RTL_MODE, Flavor
@@ -61,62 +63,6 @@ def planning_settings(settings: PlannerSettings, band_margin_m: float) -> Planne
     half = 0.5 * (settings.d_max_m - settings.d_min_m)
     m = min(max(band_margin_m, 0.0), 0.8 * half)
     return replace(settings, d_min_m=settings.d_min_m + m, d_max_m=settings.d_max_m - m)
-
-
-def unix_monotonic() -> Callable[[], float]:
-    offset = time.time() - time.monotonic()
-    return lambda: time.monotonic() + offset
-
-
-class LatencyHistogram:
-    """Per-slot planning latencies in bounded memory for a flight of any length:
-    0.5 ms bins up to 5 s (10,000 counters) and an exact maximum; quantiles come back as
-    the upper edge of their bin (so at most 0.5 ms high)."""
-
-    BIN_MS = 0.5
-    BINS = 10_000
-
-    def __init__(self) -> None:
-        self.counts = [0] * (self.BINS + 1)  # the last bin: 5 s and beyond
-        self.n = 0
-        self.max_ms = -math.inf
-
-    def add(self, ms: float) -> None:
-        if not math.isfinite(ms) or ms < 0.0:
-            return
-        self.counts[min(int(ms / self.BIN_MS), self.BINS)] += 1
-        self.n += 1
-        self.max_ms = max(self.max_ms, ms)
-
-    def quantile(self, q: float) -> float | None:
-        """The q-quantile (nearest rank), None before the first sample."""
-        if self.n == 0:
-            return None
-        rank = max(1, math.ceil(q * self.n))
-        seen = 0
-        for i, c in enumerate(self.counts):
-            seen += c
-            if seen >= rank:
-                return self.max_ms if i == self.BINS else min((i + 1) * self.BIN_MS,
-                                                               self.max_ms)
-        return self.max_ms
-
-
-@dataclass
-class LoopStats:
-    slots: int = 0
-    deadline_misses: int = 0
-    setpoints_sent: int = 0
-    commands_refused: int = 0
-    plans: int = 0
-    plan_failures: int = 0
-    plans_nonfinite: int = 0
-    faults_injected: Counter = field(default_factory=Counter)  # [planner_faults], TEST ONLY
-    solve_status: Counter = field(default_factory=Counter)
-    state_s: Counter = field(default_factory=Counter)
-    engaged_s: float = 0.0
-    last_latency_ms: float = math.nan
-    latency_ms: LatencyHistogram = field(default_factory=LatencyHistogram)
 
 
 class ControlLoop:
@@ -344,33 +290,18 @@ class ControlLoop:
 
     def _anchor_on_plan(self, t0: float, pos: np.ndarray, vel: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray]:
-        """The start taken from the previous plan's state at ``t0``, channel by channel,
-        where the aircraft is close to it: the plan stays self-consistent and the
-        adapter's feedback removes the tracking error. The horizontal and the vertical
-        channel are compared apart, since TECS swings the vertical speed by metres per
-        second whenever the speed demand changes (docs/daemon.md, replanning)."""
+        """The slot's start from the previous plan where the aircraft is close to it."""
         a = self.cfg.adapter
-        # while rejoining the tolerances are wider (docs/daemon.md, rejoin)
         widen = REJOIN_TOLERANCE_FACTOR if self.plan.status is PlanStatus.REJOIN else 1.0
         try:
             prev = reference_at(self.plan.plan, self.plan_t0_s, self.slot_s, t0)
         except SetpointError:
             return pos, vel
-        if prev.beyond_horizon:
-            return pos, vel
-        dp, dv = prev.position_m - pos, prev.velocity_m_s - vel
-        horizontal = (math.hypot(dp[0], dp[1]) <= widen * a.replan_tolerance_m
-                      and math.hypot(dv[0], dv[1]) <= widen * a.replan_tolerance_m_s)
-        vertical = (abs(dp[2]) <= widen * a.replan_tolerance_up_m
-                    and abs(dv[2]) <= widen * a.replan_tolerance_vz_m_s)
-        pos, vel = pos.copy(), vel.copy()
-        if horizontal:
-            pos[:2], vel[:2] = prev.position_m[:2], prev.velocity_m_s[:2]
-        if vertical:
-            pos[2], vel[2] = prev.position_m[2], prev.velocity_m_s[2]
-        self._start_from = {(True, True): "plan", (True, False): "measured-vertical",
-                            (False, True): "measured-horizontal",
-                            (False, False): "measured"}[(horizontal, vertical)]
+        pos, vel, self._start_from = start_from_plan(
+            prev, pos, vel, horizontal_m=widen * a.replan_tolerance_m,
+            horizontal_m_s=widen * a.replan_tolerance_m_s,
+            vertical_m=widen * a.replan_tolerance_up_m,
+            vertical_m_s=widen * a.replan_tolerance_vz_m_s)
         return pos, vel
 
     def _collect(self, now: float) -> None:
@@ -591,45 +522,9 @@ class ControlLoop:
 
     # -- record ---------------------------------------------------------------------
     def _write_record(self, now: float) -> None:
-        if self.record is None:
-            self._slot_commands = []
-            return
-        v = self.vehicle
-        line: dict[str, Any] = {"t_s": now, "state": self.state.value,
-                                "reason": self.decision.reason}
-        if v is not None:
-            line["vehicle"] = {"t_s": v.t_s, "x_m": v.east_m, "y_m": v.north_m, "z_m": v.up_m,
-                               "vx_m_s": v.vel_east_m_s, "vy_m_s": v.vel_north_m_s,
-                               "vz_m_s": v.vel_up_m_s, "airspeed_m_s": v.airspeed_m_s,
-                               "roll_rad": v.roll_rad, "battery_j": v.battery_j,
-                               "mode": v.mode_name}
-        if self._last_track_local is not None:
-            t = self._last_track_local
-            line["track"] = {"stamp_s": self._last_track_stamp, "x_m": t[0], "y_m": t[1],
-                             "z_m": t[2]}
-        if self.plan is not None:
-            line["plan"] = {"t0_s": self.plan_t0_s, "status": self.plan.status.value,
-                            "start_from": self._start_from,
-                            "slack_dist_m": self.plan.slack_dist_m,
-                            "iterations": self.plan.iterations,
-                            "solve_ms": self.plan.solve_time_s * 1e3,
-                            "first_position_m": self.plan.plan.position_m[1],
-                            "first_accel_m_s2": self.plan.plan.accel_m_s2[0]}
-            if self.plan.message:
-                line["plan"]["message"] = self.plan.message
-            if self.plan_arrived_s > now - self.slot_s:
-                line["plan"]["position_m"] = self.plan.plan.position_m
-        if self.forecast is not None:
-            line["forecast_m"] = self.forecast.position_m[::10]
-        line["commands"] = self._slot_commands
-        line["timings"] = {"latency_ms": self.stats.last_latency_ms,
-                           "deadline_misses": self.stats.deadline_misses,
-                           "plan_failures": self.stats.plan_failures,
-                           "commands_refused": self.stats.commands_refused}
-        if self.stats.faults_injected:
-            line["faults_injected"] = dict(self.stats.faults_injected)
+        if self.record is not None:
+            self.record.write("slot", slot_line(self, now))
         self._slot_commands = []
-        self.record.write("slot", line)
 
     # -- the tasks ------------------------------------------------------------------
     async def run(self, stop: asyncio.Event) -> None:

@@ -117,3 +117,41 @@ def record_to_mission_log(lines: list[dict[str, Any]], slot_s: float,
                       accel_m_s2=acc, target_m=target, battery_j=battery,
                       battery_no_harvest_j=battery.copy(), power_w=np.full(k, math.nan),
                       harvest_w=np.full(k, math.nan))
+
+
+def slot_line(loop: Any, now: float) -> dict[str, Any]:
+    """The record line of one control slot of ``loop`` (a ControlLoop) at ``now``."""
+    v = loop.vehicle
+    line: dict[str, Any] = {"t_s": now, "state": loop.state.value,
+                            "reason": loop.decision.reason}
+    if v is not None:
+        line["vehicle"] = {"t_s": v.t_s, "x_m": v.east_m, "y_m": v.north_m, "z_m": v.up_m,
+                           "vx_m_s": v.vel_east_m_s, "vy_m_s": v.vel_north_m_s,
+                           "vz_m_s": v.vel_up_m_s, "airspeed_m_s": v.airspeed_m_s,
+                           "roll_rad": v.roll_rad, "battery_j": v.battery_j,
+                           "mode": v.mode_name}
+    if loop._last_track_local is not None:
+        t = loop._last_track_local
+        line["track"] = {"stamp_s": loop._last_track_stamp, "x_m": t[0], "y_m": t[1],
+                         "z_m": t[2]}
+    res = loop.plan
+    if res is not None:
+        line["plan"] = {"t0_s": loop.plan_t0_s, "status": res.status.value,
+                        "start_from": loop._start_from, "slack_dist_m": res.slack_dist_m,
+                        "iterations": res.iterations, "solve_ms": res.solve_time_s * 1e3,
+                        "first_position_m": res.plan.position_m[1],
+                        "first_accel_m_s2": res.plan.accel_m_s2[0]}
+        if res.message:
+            line["plan"]["message"] = res.message
+        if loop.plan_arrived_s > now - loop.slot_s:
+            line["plan"]["position_m"] = res.plan.position_m
+    if loop.forecast is not None:
+        line["forecast_m"] = loop.forecast.position_m[::10]
+    line["commands"] = loop._slot_commands
+    st = loop.stats
+    line["timings"] = {"latency_ms": st.last_latency_ms, "deadline_misses": st.deadline_misses,
+                       "plan_failures": st.plan_failures,
+                       "commands_refused": st.commands_refused}
+    if st.faults_injected:
+        line["faults_injected"] = dict(st.faults_injected)
+    return line
