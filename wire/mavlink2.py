@@ -49,12 +49,8 @@ class RescanningMAVLink(mavlink.MAVLink):
       the scan goes on from there, so frames hidden behind a false start are still read.
     The CRC (with CRC_EXTRA) still decides what is a frame.
 
-    Measured with a 60 s stream (heartbeat 1 Hz, four 10 Hz streams) through the
-    simulator's ``mavlink-corrupt`` fault (10 % of the frames with one bit flipped, 8-64
-    random bytes at 20 Hz), 10 seeds, 2026-12-17: pymavlink's parser read 69.5 % of the
-    heartbeats, with a 3-6 s gap in every seed, and 74.5 % of all frames; this one read
-    91.0 % of the heartbeats (the 10 % flipped frames are the floor), with gaps of at most
-    3 s, and 90.5 % of all frames (tests/test_mavlink2.py measures it again).
+    Through the simulator's ``mavlink-corrupt`` fault it reads about 90 % of the frames
+    where pymavlink's parser reads about 75 % (docs/bench.md; tests/test_mavlink2.py).
     """
 
     def _plausible_header(self, i: int) -> bool:

@@ -8,8 +8,7 @@ slot with its receive time on the monotonic clock; a command is decoded and appe
 to a bounded queue (the oldest is dropped when full, and counted). Nothing a peer
 sends can raise out of a callback: malformed tracks are counted by reason, malformed
 commands in ``commands_rejected``, anything unexpected in ``callback_errors``.
-Decode + gate cost about 0.1 ms per track sample (measured 2026-12-15 on 2 shared AMD
-EPYC cores: ``TrackGate.admit`` over 2000 encoded tracks, 105 us each).
+Decode and gate cost about 0.1 ms per track sample (docs/bench.md).
 
 The control loop polls without blocking: ``latest_track()``, ``tracks_received``,
 ``tracks_rejected()``, ``drain_commands()``, and publishes with ``publish_status()`` /
@@ -83,8 +82,8 @@ class ZenohIO:
         self._config = config
         self._config_provider = config_provider
         # Unix time read off the monotonic clock (shifted once, as the control loop's
-        # clock is): a step of the system clock mid-flight (seen on the test VM:
-        # 2026-12-15, several seconds at once) would otherwise make every track too old.
+        # clock is): a step of the system clock mid-flight (several seconds at once on a
+        # test VM) would otherwise make every track too old.
         if wall_clock is None:
             offset = time.time() - time.monotonic()
             wall_clock = lambda: time.monotonic() + offset  # noqa: E731
