@@ -47,6 +47,7 @@ from sim_bridge.guidance import (
     eas2tas,
 )
 from sim_bridge.plant import PlantCommand, PlantState
+from sim_bridge.tecs import TecsParams
 from wire import mavlink_ids as ids
 from wire.modes import ARDUPLANE_MODES, PX4_MODES, mode_name, px4_custom_mode
 
@@ -627,6 +628,12 @@ class Autopilot:
             tconst = self._p_or("TECS_TIME_CONST", 5.0)
             thr_max = self._p_or("THR_MAX", 100.0) / 100.0
             heading_p = math.radians(self._p_or("GUIDED_P", 5000.0) / 100.0)  # cd per rad
+            prefix, trim, thr_min = "TECS_", self._p_or("TRIM_THROTTLE", 50.0) / 100.0, \
+                self._p_or("THR_MIN", 0.0) / 100.0
+            slew = self._p_or("THR_SLEWRATE", 100.0) / 100.0
+            # AP_TECS _update_pitch_limits: TECS_PITCH_MAX 15 (0: PTCH_LIM_MAX_DEG)
+            tecs_pitch = (self._p_or("TECS_PITCH_MAX", 15.0) or p_max,
+                          self._p_or("TECS_PITCH_MIN", 0.0) or p_min)
         else:
             roll = self._p_or("FW_R_LIM", 50.0)
             p_max = self._p_or("FW_P_LIM_MAX", 30.0)
@@ -638,13 +645,33 @@ class Autopilot:
             tconst = self._p_or("FW_T_ALT_TC", 5.0)
             thr_max = self._p_or("FW_THR_MAX", 1.0)
             heading_p = math.radians(50.0)
+            # PX4's TECS has the same energy split; its FW_T_* gains are taken as
+            # ArduPlane's where not given (FW_THR_TRIM, FW_THR_MIN, FW_THR_SLEW_MAX).
+            prefix, trim = "FW_T_", self._p_or("FW_THR_TRIM", 0.6)
+            thr_min, slew = self._p_or("FW_THR_MIN", 0.0), self._p_or("FW_THR_SLEW_MAX", 0.0)
+            tecs_pitch = (p_max, p_min)
+        d = TecsParams()
+        tecs = replace(
+            d, sink_min_m_s=self._p_or(prefix + "SINK_MIN", d.sink_min_m_s),
+            thr_damp=self._p_or(prefix + "THR_DAMP", d.thr_damp),
+            integ_gain=self._p_or(prefix + "INTEG_GAIN", d.integ_gain),
+            vert_acc_m_s2=self._p_or(prefix + "VERT_ACC", d.vert_acc_m_s2),
+            spd_omega=self._p_or(prefix + "SPD_OMEGA", d.spd_omega),
+            roll_comp=self._p_or(prefix + "RLL2THR", d.roll_comp),
+            spd_weight=self._p_or(prefix + "SPDWEIGHT", d.spd_weight),
+            ptch_damp=self._p_or(prefix + "PTCH_DAMP", d.ptch_damp),
+            hgt_dem_tconst_s=self._p_or(prefix + "HDEM_TCONST", d.hgt_dem_tconst_s),
+            pitch_max_rad=math.radians(min(tecs_pitch[0], p_max)),
+            pitch_min_rad=math.radians(max(tecs_pitch[1], p_min)),
+            throttle_cruise=trim, throttle_min=thr_min, throttle_slew_per_s=slew,
+            airspeed_cruise_m_s=self._speed_limits()[1])
         return GuidanceLimits(
             roll_limit_rad=math.radians(roll), pitch_max_rad=math.radians(p_max),
             pitch_min_rad=math.radians(p_min), airspeed_min_m_s=lo, airspeed_max_m_s=hi,
             l1_period_s=max(period, 1.0), l1_damping=damping, climb_max_m_s=max(climb, 0.1),
             sink_max_m_s=max(sink, 0.1), time_const_s=max(tconst, 0.5),
             throttle_max=min(max(thr_max, 0.0), 1.0), heading_p=heading_p,
-            eas2tas=eas2tas(self.home_alt_amsl_m + up))
+            eas2tas=eas2tas(self.home_alt_amsl_m + up), tecs=tecs)
 
     # -- the loop -------------------------------------------------------------------
     def tick(self, t_s: float, state: PlantState) -> PlantCommand:

@@ -26,29 +26,25 @@ clipped to the roll limit (ROLL_LIMIT_DEG / FW_R_LIM) and to the stall-preventio
 of ArduPlane's update_load_factor: n <= (EAS / AIRSPEED_MIN)^2, i.e. bank <= acos(1/n),
 25 deg when that n is below 1.
 
-Longitudinal, TECS-like (libraries/AP_TECS/AP_TECS.cpp in structure, not in every
-filter): the height demand slews at TECS_CLMB_MAX / TECS_SINK_MAX (or the commanded
-climb rate) and the height-rate demand is (demand - height) / TECS_TIME_CONST, without
-feed-forward (TECS_HGT_FF 0); the true-airspeed demand (EAS * EAS2TAS) slews at
-0.5 g climb_max / V and the speed-rate demand is proportional to the speed error.
-Throttle controls total energy: T = D + m g sin(gamma_dem) + m dV/dt_dem within
-[0, THR_MAX * thrust_max] (the drag is the airframe's, where ArduPlane learns trim
-throttle with an integrator). Pitch controls the energy balance with speed weight w
-(1, or 2 below 0.9 AIRSPEED_MIN as TECS's underspeed protection): g V sin(gamma) =
-(SEB_dot_dem + w E_dot) / 2 with E_dot the total energy rate the clipped thrust gives,
-which is exactly sin(gamma) = h_dot_dem / V when thrust is not saturated and shares the
-shortfall between height and speed when it is. The path angle stays within the pitch
-limits (PTCH_LIM_MAX_DEG/PTCH_LIM_MIN_DEG or FW_P_LIM_MAX/FW_P_LIM_MIN) less the angle
-of attack.
+Longitudinal: sim_bridge.tecs (ArduPilot's TECS, libraries/AP_TECS/AP_TECS.cpp) turns
+the height and equivalent-airspeed demands into a pitch and a throttle demand; the pitch
+becomes a flight-path-angle command less the present angle of attack and the throttle a
+thrust (linear in throttle, as ArduPilot's SITL plane, SIM_Plane.cpp). TECS reads the
+airspeed sensor (``PlantState.pitot_airspeed_m_s``) as the EAS, the climb rate of the
+navigation solution and the along-track acceleration. A climb rate commanded with the
+altitude (GUIDED_CHANGE_ALTITUDE param3, AUTO.LAND) slews the height fed to TECS.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from sim_bridge.airframes import Airframe
-from sim_bridge.plant import PlantCommand, PlantState
+from sim_bridge.plant import PlantCommand, PlantState, eas2tas
+from sim_bridge.tecs import AirspeedFilter, Tecs, TecsInput, TecsParams
+
+__all__ = ["Guidance", "GuidanceLimits", "LateralTarget", "LongitudinalTarget", "eas2tas"]
 
 
 @dataclass(frozen=True)
@@ -69,6 +65,7 @@ class GuidanceLimits:
     heading_p: float = math.radians(50.0)  # bank (rad) per rad of course error
     eas2tas: float = 1.0
     stall_prevention: bool = True
+    tecs: TecsParams | None = None  # None: ArduPlane's defaults with the limits above
 
 
 @dataclass(frozen=True)
@@ -106,12 +103,6 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-def eas2tas(altitude_amsl_m: float) -> float:
-    """sqrt(rho0 / rho) of the ISA troposphere at ``altitude_amsl_m``."""
-    sigma = max(1.0 - 2.25577e-5 * altitude_amsl_m, 0.05) ** 4.2559
-    return 1.0 / math.sqrt(sigma)
-
-
 class Guidance:
     """Navigation targets -> PlantCommand. One instance per autopilot (it keeps the
     slewed height and speed demands and the L1 indecision memory)."""
@@ -122,9 +113,15 @@ class Guidance:
 
     def reset(self) -> None:
         self._t_last: float | None = None
-        self._h_dem: float | None = None
-        self._v_dem: float | None = None
+        self._h_cmd: float | None = None  # height fed to TECS (slewed at a commanded rate)
         self._last_nu = 0.0
+        self.tecs = Tecs()
+        self.airspeed_sensor = AirspeedFilter()
+
+    @property
+    def airspeed_estimate_m_s(self) -> float:
+        """The autopilot's filtered equivalent airspeed (NaN before the first reading)."""
+        return self.airspeed_sensor.value
 
     # -- lateral --------------------------------------------------------------------
     def _l1_loiter(self, s: PlantState, tgt: LateralTarget, lim: GuidanceLimits) -> float:
@@ -230,45 +227,56 @@ class Guidance:
         self._t_last = t_s
         return dt
 
+    def tecs_params(self, lim: GuidanceLimits) -> TecsParams:
+        """The TECS tuning: ``lim.tecs`` with the limits' pitch, speed and rate bounds."""
+        base = lim.tecs or TecsParams()
+        return replace(base, climb_max_m_s=lim.climb_max_m_s, sink_max_m_s=lim.sink_max_m_s,
+                       time_const_s=lim.time_const_s, throttle_max=lim.throttle_max,
+                       pitch_max_rad=min(base.pitch_max_rad, lim.pitch_max_rad),
+                       pitch_min_rad=max(base.pitch_min_rad, lim.pitch_min_rad),
+                       airspeed_min_m_s=lim.airspeed_min_m_s,
+                       airspeed_max_m_s=lim.airspeed_max_m_s,
+                       stall_prevention=lim.stall_prevention)
+
+    def tecs_input(self, s: PlantState, tgt: LongitudinalTarget, lim: GuidanceLimits,
+                   dt: float) -> TecsInput:
+        """What TECS reads this step; slews the height demand at a commanded rate."""
+        if self._h_cmd is None:
+            self._h_cmd = s.up_m
+        rate = tgt.max_climb_rate_m_s
+        if rate is None:
+            self._h_cmd = tgt.up_m
+        else:
+            self._h_cmd += _clip(tgt.up_m - self._h_cmd, -rate * dt, rate * dt)
+        v = max(s.airspeed_m_s, 1.0)
+        eas = s.pitot_airspeed_m_s
+        if not math.isfinite(eas):
+            eas = v / lim.eas2tas
+        eas = self.airspeed_sensor.update(s.t_s, eas)
+        vel_dot = (s.accel_east_m_s2 * s.air_vel_east_m_s + s.accel_north_m_s2
+                   * s.air_vel_north_m_s + s.accel_up_m_s2 * s.air_vel_up_m_s) / v
+        return TecsInput(height_m=s.up_m, climb_rate_m_s=s.ground_vel_up_m_s, eas_m_s=eas,
+                         eas2tas=lim.eas2tas, vel_dot_m_s2=vel_dot, roll_rad=s.roll_rad,
+                         load_factor=1.0 / max(math.cos(s.roll_rad), 0.1),
+                         hgt_dem_m=self._h_cmd, eas_dem_m_s=tgt.airspeed_m_s)
+
     def longitudinal(self, s: PlantState, tgt: LongitudinalTarget, lim: GuidanceLimits,
                      dt: float) -> tuple[float, float]:
         """(flight-path angle demand rad, thrust demand N)."""
         af = self.af
-        g, m = af.gravity_m_s2, af.mass_kg
-        v = max(s.airspeed_m_s, 1.0)
-        climb = lim.climb_max_m_s
-        sink = lim.sink_max_m_s
-        if tgt.max_climb_rate_m_s is not None:
-            climb = min(climb, tgt.max_climb_rate_m_s)
-            sink = min(sink, tgt.max_climb_rate_m_s)
-        if self._h_dem is None:
-            self._h_dem = s.up_m
-        self._h_dem += _clip(tgt.up_m - self._h_dem, -sink * dt, climb * dt)
-        hdot_dem = _clip((self._h_dem - s.up_m) / lim.time_const_s, -sink, climb)
-        v_target = _clip(tgt.airspeed_m_s, lim.airspeed_min_m_s,
-                         lim.airspeed_max_m_s) * lim.eas2tas
-        if self._v_dem is None:
-            self._v_dem = v
-        rate = 0.5 * g * lim.climb_max_m_s / v
-        self._v_dem += _clip(v_target - self._v_dem, -rate * dt, rate * dt)
-        vdot_dem = _clip((self._v_dem - v) * 2.0 / lim.time_const_s, -rate, rate)
-        alpha = s.pitch_rad - s.path_angle_rad
-        g_lo, g_hi = lim.pitch_min_rad - alpha, lim.pitch_max_rad - alpha
-        drag = af.drag_n(v, max(s.load_factor, 1.0 / max(math.cos(s.roll_rad), 0.2)))
-        t_max = lim.throttle_max * af.thrust_max_n
-        sin_geo = _clip(hdot_dem / v, math.sin(g_lo), math.sin(g_hi))
+        self.tecs.params = self.tecs_params(lim)
+        x = self.tecs_input(s, tgt, lim, dt)
+        t_max = af.thrust_max_n
+        if not self.tecs.ready:  # airborne start: trimmed as the plant is
+            self.tecs.trim(x, s.pitch_rad, _clip(s.thrust_n / t_max, 0.0, 1.0))
+        pitch, throttle = self.tecs.update(x, dt, s.pitch_rad)
         if tgt.thrust_fraction is not None:
-            thrust = _clip(tgt.thrust_fraction, 0.0, 1.0) * af.thrust_max_n
-        else:
-            thrust = _clip(drag + m * g * sin_geo + m * vdot_dem, 0.0, t_max)
+            throttle = _clip(tgt.thrust_fraction, 0.0, 1.0)
         if tgt.pitch_rad is not None:
-            return _clip(tgt.pitch_rad - alpha, g_lo, g_hi), thrust
-        weight = 2.0 if s.airspeed_m_s < 0.9 * lim.airspeed_min_m_s * lim.eas2tas else 1.0
-        e_dot = (thrust - drag) * v / m  # total specific energy rate the thrust gives
-        seb_dot_dem = (2.0 - weight) * g * hdot_dem - weight * v * vdot_dem
-        sin_gamma = (seb_dot_dem + weight * e_dot) / (2.0 * g * v)
-        sin_gamma = _clip(sin_gamma, math.sin(g_lo), math.sin(g_hi))
-        return math.asin(sin_gamma), thrust
+            pitch = tgt.pitch_rad
+        alpha = s.pitch_rad - s.path_angle_rad
+        pitch = _clip(pitch, lim.pitch_min_rad, lim.pitch_max_rad)
+        return pitch - alpha, throttle * t_max
 
     # -- composition -----------------------------------------------------------------
     def command(self, state: PlantState, lateral: LateralTarget,

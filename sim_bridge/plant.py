@@ -68,6 +68,10 @@ class PlantSettings:
     gps_sigma_m: float = 0.0  # std of the GPS position noise per axis
     seed: int = 0
     home_alt_m: float = 0.0  # home altitude AMSL: the harvest (5) is taken at up_m + this
+    # Airspeed sensor: "eas" reports the equivalent airspeed; "sitl" divides by EAS2TAS
+    # twice, as ArduPilot's SITL does (SIM_Aircraft.cpp update_eas_airspeed hands an EAS
+    # to AP_HAL_SITL/sitl_airspeed.cpp, which converts it as if it were a TAS).
+    pitot_model: str = "eas"
 
     def __post_init__(self) -> None:
         if self.battery is None:
@@ -78,6 +82,9 @@ class PlantSettings:
         if self.gust_sigma_m_s < 0 or self.gps_sigma_m < 0 or not self.gust_tau_s > 0:
             raise ValueError("plant gust/gps noise parameters must be >= 0 (tau > 0)")
         count_power(np.array([1.0]), self.power_mode)  # raises on an unknown mode
+        if self.pitot_model not in ("eas", "sitl"):
+            raise ValueError(f"plant.pitot_model must be 'eas' or 'sitl', got "
+                             f"{self.pitot_model!r}")
 
 
 @dataclass(frozen=True)
@@ -120,6 +127,7 @@ class PlantState:
     thrust_n: float = 0.0
     load_factor: float = 1.0
     drag_n: float = 0.0
+    pitot_airspeed_m_s: float = math.nan  # what the airspeed sensor reads (EAS scale)
 
     @property
     def position_m(self) -> np.ndarray:
@@ -147,6 +155,12 @@ class PlantState:
 
 def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
+
+
+def eas2tas(altitude_amsl_m: float) -> float:
+    """sqrt(rho0 / rho) of the ISA troposphere at ``altitude_amsl_m``."""
+    sigma = max(1.0 - 2.25577e-5 * altitude_amsl_m, 0.05) ** 4.2559
+    return 1.0 / math.sqrt(sigma)
 
 
 class FixedWingPlant:
@@ -370,6 +384,8 @@ class FixedWingPlant:
             alpha = _clip((cl - af.lift_zero_alpha) / af.lift_slope_per_rad, -0.3, 0.3)
         gps = (self._e + self._gps_err[0], self._n + self._gps_err[1],
                self._u + self._gps_err[2])
+        e2t = eas2tas(s.home_alt_m + self._u)
+        pitot = v / (e2t * e2t if s.pitot_model == "sitl" else e2t)
         return PlantState(
             t_s=self._t, east_m=self._e, north_m=self._n, up_m=self._u,
             air_vel_east_m_s=air[0], air_vel_north_m_s=air[1], air_vel_up_m_s=air[2],
@@ -380,4 +396,4 @@ class FixedWingPlant:
             propulsion_power_w=self._power, harvest_w=self._harvest,
             on_ground=self._on_ground, gps_east_m=float(gps[0]), gps_north_m=float(gps[1]),
             gps_up_m=float(gps[2]), path_angle_rad=gam, thrust_n=self._thrust,
-            load_factor=n, drag_n=drag)
+            load_factor=n, drag_n=drag, pitot_airspeed_m_s=pitot)
