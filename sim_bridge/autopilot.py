@@ -724,7 +724,8 @@ class Autopilot:
             assert self._nav is not None
             self._nav = replace(self._nav, up_m=alt)
             return self._nav.lateral, LongitudinalTarget(alt, self._nav.airspeed_m_s)
-        return nav.lateral, LongitudinalTarget(self._takeoff_alt, nav.airspeed_m_s)
+        return nav.lateral, LongitudinalTarget(self._takeoff_alt, nav.airspeed_m_s,
+                                               takeoff=True)
 
     def _offboard_targets(self, state: PlantState,
                           nav: Nav) -> tuple[LateralTarget, LongitudinalTarget]:

@@ -93,6 +93,7 @@ class LongitudinalTarget:
     pitch_rad: float | None = None  # attitude override
     max_climb_rate_m_s: float | None = None  # optional extra limit on the demand slew
     thrust_fraction: float | None = None  # throttle override 0..1
+    takeoff: bool = False  # TECS flight stage TAKEOFF
 
 
 def _wrap(angle: float) -> float:
@@ -258,7 +259,8 @@ class Guidance:
         return TecsInput(height_m=s.up_m, climb_rate_m_s=s.ground_vel_up_m_s, eas_m_s=eas,
                          eas2tas=lim.eas2tas, vel_dot_m_s2=vel_dot, roll_rad=s.roll_rad,
                          load_factor=1.0 / max(math.cos(s.roll_rad), 0.1),
-                         hgt_dem_m=self._h_cmd, eas_dem_m_s=tgt.airspeed_m_s)
+                         hgt_dem_m=self._h_cmd, eas_dem_m_s=tgt.airspeed_m_s,
+                         takeoff=tgt.takeoff)
 
     def longitudinal(self, s: PlantState, tgt: LongitudinalTarget, lim: GuidanceLimits,
                      dt: float) -> tuple[float, float]:

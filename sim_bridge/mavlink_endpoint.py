@@ -534,7 +534,11 @@ class MavlinkEndpoint:
         ground = math.hypot(s.ground_vel_east_m_s, s.ground_vel_north_m_s)
         _, _, alt = self.to_geodetic(s.east_m, s.north_m, s.up_m)
         throttle = _i(100 * s.propulsion_power_w / 400.0, 0, 100)
-        m.vfr_hud_send(s.airspeed_m_s, ground, _i(math.degrees(s.yaw_rad), 0, 359), throttle,
+        airspeed = self.ap.guidance.airspeed_estimate_m_s  # what the autopilot reads
+        if not math.isfinite(airspeed):
+            airspeed = s.pitot_airspeed_m_s if math.isfinite(s.pitot_airspeed_m_s) else \
+                s.airspeed_m_s
+        m.vfr_hud_send(airspeed, ground, _i(math.degrees(s.yaw_rad), 0, 359), throttle,
                        alt, s.ground_vel_up_m_s)
 
     def _msg_home_position(self, m, t_s: float, s: PlantState) -> None:

@@ -101,7 +101,11 @@ class SimHandle:
         # scenario's airframe and 4000 J battery stay the planner's.
         settings = PlantSettings(airframe=airframe(options.airframe), solar=sc.vehicle.solar,
                                  power_mode=sc.planner.power_mode, seed=seed,
-                                 home_alt_m=options.home.alt_m)
+                                 home_alt_m=options.home.alt_m,
+                                 # the ArduPlane flavour stands in for ArduPilot's SITL,
+                                 # airspeed sensor model included (sim_bridge/plant.py)
+                                 pitot_model="sitl" if options.flavor == "ardupilot"
+                                 else "eas")
         if options.airborne:
             st = sc.start
             self.plant = FixedWingPlant(settings, (st.x_m, st.y_m, st.z_m),

@@ -64,6 +64,7 @@ class TecsInput:
     load_factor: float
     hgt_dem_m: float
     eas_dem_m_s: float
+    takeoff: bool = False  # flight stage TAKEOFF: speed priority, full throttle
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -211,7 +212,8 @@ class Tecs:
         self._tas_rate_dem_lpf += a * (self._tas_rate_dem - self._tas_rate_dem_lpf)
         self._tas_dem_adj = _clip(self._tas_dem_adj, tas_min, self._tas_max)
         # height demand: held while saturated, 2-point average, slew, first-order lag
-        climb_cond = self._pitch_unc > p.pitch_max_rad or self._thr_clip == 1
+        climb_cond = (self._pitch_unc > p.pitch_max_rad or self._thr_clip == 1) \
+            and not x.takeoff
         sink_cond = self._pitch_unc < p.pitch_min_rad or self._thr_clip == -1
         if (climb_cond and x.hgt_dem_m > self._hgt_in_prev) or (
                 sink_cond and x.hgt_dem_m < self._hgt_in_prev):
@@ -256,18 +258,20 @@ class Tecs:
         spe_dot = x.climb_rate_m_s * g
         ske_dot = tas * (self._vel_dot - self._vel_dot_lpf)
         pitch = self._pitch(p, dt, tc, tas, spe_dem, ske_dem, spe_est, ske_est, spe_dot,
-                            ske_dot)
+                            ske_dot, x.takeoff)
         thr = self._throttle(p, dt, tc, tas, tas_min, x.roll_rad, spe_dem, ske_dem,
                              spe_est, ske_est, spe_dot, ske_dot, ske_dot_dem, ste_dot_min,
                              ste_dot_max)
+        if x.takeoff:  # AP_TECS: full throttle through the climb-out
+            thr = p.throttle_max
         self.pitch_dem_rad, self.throttle_dem = pitch, thr
         return pitch, thr
 
     def _pitch(self, p: TecsParams, dt: float, tc: float, tas: float, spe_dem: float,
                ske_dem: float, spe_est: float, ske_est: float, spe_dot: float,
-               ske_dot: float) -> float:
+               ske_dot: float, takeoff: bool) -> float:
         g = GRAVITY_M_S2
-        w_ske = 2.0 if self._underspeed else _clip(p.spd_weight, 0.0, 2.0)
+        w_ske = 2.0 if self._underspeed or takeoff else _clip(p.spd_weight, 0.0, 2.0)
         w_spe = min(2.0 - w_ske, 1.0)
         w_ske = min(w_ske, 1.0)
         seb_err = (spe_dem * w_spe - ske_dem * w_ske) - (spe_est * w_spe - ske_est * w_ske)

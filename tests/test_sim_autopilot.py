@@ -351,7 +351,12 @@ def test_px4_offboard_position_is_flown_through_not_circled():
     assert after.max() > 25.0
     assert np.sum((after[1:] < 15.0) & (after[:-1] >= 15.0)) >= 2  # ...over it again
     speeds = np.array([s.airspeed_m_s for s in states[200:]])
-    assert np.median(speeds) == pytest.approx(rig.ap.p("FW_AIRSPD_TRIM"), abs=1.0)
+    level = np.array([abs(s.roll_rad) < 0.1 for s in states[200:]])
+    trim = rig.ap.p("FW_AIRSPD_TRIM")
+    assert np.median(speeds[level]) == pytest.approx(trim, abs=1.0)
+    # TECS's roll compensation (RLL2THR) adds throttle in the turns, which this light
+    # airframe turns partly into speed: faster than trim while banked, not slower
+    assert trim - 0.5 < np.median(speeds) < trim + 2.0
 
 
 def test_px4_offboard_position_with_velocity_follows_the_line_through_it():
