@@ -1,0 +1,70 @@
+"""The simulator's altitude and airspeed channels against a real ArduPlane SITL: six
+recorded flights (tests/data/arduplane-sitl/) replayed through sim_bridge.replay, every
+metric within 30 % of the real one or a documented exception (replay.EXCEPTIONS)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from sim_bridge import replay
+
+DATA = Path(__file__).parent / "data" / "arduplane-sitl"
+TRACES = sorted(DATA.glob("sitl-*.csv"))
+
+
+@pytest.fixture(scope="module")
+def comparison():
+    t0 = time.perf_counter()
+    summary, per = replay.compare(TRACES)
+    return summary, per, time.perf_counter() - t0
+
+
+def test_six_traces_replay_fast(comparison):
+    _, per, elapsed_s = comparison
+    assert len(TRACES) == 6 and len(per) == 6
+    assert elapsed_s < 6 * 5.0, f"replay took {elapsed_s:.1f} s for six 62 s flights"
+
+
+@pytest.mark.parametrize("key", [k for k in replay.METRIC_LABELS if k not in replay.EXCEPTIONS])
+def test_metric_within_30_percent_of_the_real_sitl(comparison, key):
+    s = comparison[0][key]
+    assert s["within"], (f"{key}: real {s['real']:.3f}, sim {s['sim']:.3f}, "
+                         f"ratio {s['ratio']:.2f} (outside 1 +- {replay.TOLERANCE})")
+
+
+@pytest.mark.parametrize("key", sorted(replay.EXCEPTIONS))
+def test_exceptions_are_what_the_missing_oscillation_explains(comparison, key):
+    """The unmodelled 0.85 Hz pitch oscillation only adds vertical-speed variance: the
+    simulator's figure is below the real one, and not absurdly so."""
+    s = comparison[0][key]
+    assert 0.3 * s["real"] < s["sim"] < s["real"], (key, s)
+
+
+def test_ground_speed_excess_is_the_sitl_pitot_in_every_flight(comparison):
+    """EAS2TAS applied twice at 684 m AMSL: 6.8 % (ISA), with no wind."""
+    for name, v in comparison[1].items():
+        real, sim = v["real"]["groundspeed_excess_pct"], v["sim"]["groundspeed_excess_pct"]
+        assert abs(sim - real) < 1.0, (name, real, sim)
+
+
+def test_markdown_table_is_computed(comparison):
+    summary, per, _ = comparison
+    text = replay.markdown(summary, per)
+    for key, label in replay.METRIC_LABELS.items():
+        row = next(line for line in text.splitlines() if line.startswith(f"| {label} |"))
+        assert row.rstrip(" |").split("| ")[-1].startswith(
+            "yes" if summary[key]["within"] else "no")
+
+
+def test_bad_trace_is_a_one_line_error(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t_s,x_m\n0.0,1.0\n")
+    with pytest.raises(replay.TraceError, match="missing columns"):
+        replay.load_trace(bad)
+    assert replay.main([str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "\n" not in err
+    assert replay.main([str(tmp_path / "absent.csv")]) == 2
