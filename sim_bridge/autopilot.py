@@ -30,15 +30,70 @@ Both: arming/disarming (no disarm in flight unless forced), takeoff, RTL (fly ho
 circle), and RTL when the battery reaches the reserve if BATT_FS_LOW_ACT /
 COM_LOW_BAT_ACT is set (the real defaults, 0, only warn); the failsafe latches until
 disarm. Parameter defaults are the real autopilots' (``default_params``).
+
+The shared logic (modes, arming, the loop, failsafes, the limits guidance flies with) is
+here; each firmware's own lives in sim_bridge/autopilot_ardupilot.py and
+sim_bridge/autopilot_px4.py (mixins), the shared names in sim_bridge/autopilot_common.py.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 from planner.settings import BatterySettings, FixedWingSettings
+from sim_bridge.autopilot_ardupilot import ArduPlaneMixin, ardupilot_params
+from sim_bridge.autopilot_common import (  # noqa: F401 (the module's public names)
+    ACCEPTED,
+    AP_MODES,
+    ATT_ATTITUDE_IGNORE,
+    ATT_PITCH_RATE_IGNORE,
+    ATT_ROLL_RATE_IGNORE,
+    ATT_THROTTLE_IGNORE,
+    ATTITUDE_LAPSE_S,
+    CIRCLE_BANK_FRACTION,
+    CMD_ARM_DISARM,
+    CMD_DO_CHANGE_SPEED,
+    CMD_DO_ORBIT,
+    CMD_DO_REPOSITION,
+    CMD_DO_SET_MODE,
+    CMD_GUIDED_CHANGE_ALTITUDE,
+    CMD_GUIDED_CHANGE_HEADING,
+    CMD_GUIDED_CHANGE_SPEED,
+    CMD_NAV_LAND,
+    CMD_NAV_LOITER_UNLIM,
+    CMD_NAV_RTL,
+    CMD_NAV_TAKEOFF,
+    DENIED,
+    FAILED,
+    FORCE_ARM_MAGIC,
+    FRAME_GLOBAL,
+    FRAME_GLOBAL_REL,
+    FRAME_GLOBAL_REL_INT,
+    FRAME_LOCAL_NED,
+    FRAME_LOCAL_OFFSET_NED,
+    GLOBAL_FRAMES,
+    POS_IGNORE,
+    PX4_MODES,
+    SEV_CRITICAL,
+    SEV_INFO,
+    SEV_WARNING,
+    TEMPORARILY_REJECTED,
+    UNSUPPORTED,
+    VEL_IGNORE,
+    Z_IGNORE,
+    FirmwareLimits,
+    Nav,
+    Param,
+    px4_mode,
+)
+from sim_bridge.autopilot_px4 import (  # noqa: F401
+    PX4_NAV_FW_ALT_RAD_M,
+    PX4_SWITCH_DISTANCE_S,
+    Px4Mixin,
+    px4_params,
+)
 from sim_bridge.guidance import (
     Guidance,
     GuidanceLimits,
@@ -49,112 +104,22 @@ from sim_bridge.guidance import (
 from sim_bridge.plant import PlantCommand, PlantState
 from sim_bridge.tecs import TecsParams
 from wire import mavlink_ids as ids
-from wire.modes import ARDUPLANE_MODES, PX4_MODES, mode_name, px4_custom_mode
-
-# MAVLink values (wire/mavlink_ids.py, checked against pymavlink there) by short names.
-ACCEPTED, TEMPORARILY_REJECTED = ids.MAV_RESULT_ACCEPTED, ids.MAV_RESULT_TEMPORARILY_REJECTED
-DENIED, UNSUPPORTED, FAILED = ids.MAV_RESULT_DENIED, ids.MAV_RESULT_UNSUPPORTED, \
-    ids.MAV_RESULT_FAILED
-SEV_CRITICAL, SEV_WARNING = ids.MAV_SEVERITY_CRITICAL, ids.MAV_SEVERITY_WARNING
-SEV_INFO = ids.MAV_SEVERITY_INFO
-FRAME_GLOBAL, FRAME_LOCAL_NED = ids.MAV_FRAME_GLOBAL, ids.MAV_FRAME_LOCAL_NED
-FRAME_GLOBAL_REL, FRAME_GLOBAL_REL_INT = (ids.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                          ids.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-FRAME_LOCAL_OFFSET_NED = ids.MAV_FRAME_LOCAL_OFFSET_NED
-GLOBAL_FRAMES = ids.GLOBAL_FRAMES
-Z_IGNORE = ids.POSITION_TARGET_TYPEMASK_Z_IGNORE
-POS_IGNORE = ids.POSITION_TARGET_POSITION_IGNORE
-VEL_IGNORE = ids.POSITION_TARGET_VELOCITY_IGNORE
-ATT_ROLL_RATE_IGNORE = ids.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-ATT_PITCH_RATE_IGNORE = ids.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-ATT_THROTTLE_IGNORE = ids.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
-ATT_ATTITUDE_IGNORE = ids.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-# PX4 fixed-wing: NAV_FW_ALT_RAD default (navigator_params.c) and the NPFG switch
-# distance, about NPFG_PERIOD (10 s) x NPFG_SW_DST_MLT (0.32) x ground speed.
-PX4_NAV_FW_ALT_RAD_M = 10.0
-PX4_SWITCH_DISTANCE_S = 3.2
-CMD_NAV_LOITER_UNLIM, CMD_NAV_RTL = ids.MAV_CMD_NAV_LOITER_UNLIM, ids.MAV_CMD_NAV_RETURN_TO_LAUNCH
-CMD_NAV_LAND, CMD_NAV_TAKEOFF = ids.MAV_CMD_NAV_LAND, ids.MAV_CMD_NAV_TAKEOFF
-CMD_DO_SET_MODE, CMD_DO_CHANGE_SPEED = ids.MAV_CMD_DO_SET_MODE, ids.MAV_CMD_DO_CHANGE_SPEED
-CMD_DO_REPOSITION, CMD_DO_ORBIT = ids.MAV_CMD_DO_REPOSITION, ids.MAV_CMD_DO_ORBIT
-CMD_ARM_DISARM = ids.MAV_CMD_COMPONENT_ARM_DISARM
-CMD_GUIDED_CHANGE_SPEED = ids.MAV_CMD_GUIDED_CHANGE_SPEED
-CMD_GUIDED_CHANGE_ALTITUDE = ids.MAV_CMD_GUIDED_CHANGE_ALTITUDE
-CMD_GUIDED_CHANGE_HEADING = ids.MAV_CMD_GUIDED_CHANGE_HEADING
-FORCE_ARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: force (common.xml)
-# The mode tables are the wire's (wire/modes.py), shared with the daemon.
-AP_MODES = ARDUPLANE_MODES
-px4_mode = px4_custom_mode
-ATTITUDE_LAPSE_S = 3.0
-# ArduPlane/mode_circle.cpp: CIRCLE banks at a third of the roll limit.
-CIRCLE_BANK_FRACTION = 1.0 / 3.0
-
-
-@dataclass(frozen=True)
-class Param:
-    """One parameter: value and kind ('int' or 'float'); ints are whole numbers."""
-
-    name: str
-    value: float
-    kind: str = "float"
+from wire.modes import mode_name
 
 
 def default_params(flavor: str, airframe: FixedWingSettings,
                    battery: BatterySettings) -> dict[str, Param]:
     """The parameters each flavour implements, with the real autopilots' defaults (read
-    from their sources, cited per line). They do not depend on the airframe: a real
-    autopilot does not know its airframe until someone tunes it, and neither does the
-    sim (``airframe`` is accepted for the call signature only). ``SIM_BATT_CAP_J`` is the
-    sim's own: the simulated battery capacity, J."""
+    from their sources, cited per line in the firmware modules). They do not depend on
+    the airframe: a real autopilot does not know its airframe until someone tunes it,
+    and neither does the sim (``airframe`` is accepted for the call signature only).
+    ``SIM_BATT_CAP_J`` is the sim's own: the simulated battery capacity, J."""
     del airframe  # the defaults are the autopilots', not the airframe's
-    common = [Param("SIM_BATT_CAP_J", battery.capacity_j)]
-    if flavor == "ardupilot":
-        # ArduPlane 4.7 as its SITL starts it: Tools/autotest/models/plane.parm overrides
-        # the firmware defaults (ArduPlane/Parameters.cpp) of WP_LOITER_RAD, the
-        # airspeeds and the roll and pitch limits (firmware: 45 / 20 / -25 deg).
-        items = [Param("WP_LOITER_RAD", 80, "int"),  # plane.parm (firmware default 60)
-                 Param("AIRSPEED_MIN", 10.0),  # plane.parm AIRSPEED_MIN 10
-                 Param("AIRSPEED_CRUISE", 22.0),  # plane.parm AIRSPEED_CRUISE 22
-                 Param("AIRSPEED_MAX", 30.0),  # plane.parm AIRSPEED_MAX 30
-                 Param("ROLL_LIMIT_DEG", 65.0),  # plane.parm (LIM_ROLL_CD 6500)
-                 Param("PTCH_LIM_MAX_DEG", 25.0),  # plane.parm (LIM_PITCH_MAX 2500)
-                 Param("PTCH_LIM_MIN_DEG", -20.0),  # plane.parm (LIM_PITCH_MIN -2000)
-                 Param("TKOFF_ALT", 50.0),  # ArduPlane/mode_takeoff.cpp var_info
-                 Param("RTL_ALTITUDE", 100.0),  # ArduPlane/Parameters.cpp, ALT_HOLD_HOME
-                 Param("RTL_RADIUS", 0, "int"),  # ArduPlane/Parameters.cpp (0: WP_LOITER_RAD)
-                 # libraries/AP_BattMonitor/AP_BattMonitor_Params.cpp: 0 = no action
-                 Param("BATT_FS_LOW_ACT", 0, "int"),
-                 Param("SYSID_THISMAV", 1, "int")]
-    else:
-        # PX4 main (2025): fixed-wing defaults, rc.fw_defaults where it overrides.
-        items = [Param("NAV_LOITER_RAD", 80.0),  # src/modules/navigator/navigator_params.c
-                 # src/modules/fw_pos_control/performance_model/performance_model_params.c
-                 Param("FW_AIRSPD_MIN", 10.0), Param("FW_AIRSPD_TRIM", 15.0),
-                 Param("FW_AIRSPD_MAX", 20.0),
-                 Param("FW_R_LIM", 50.0),  # src/modules/fw_pos_control/fw_path_navigation_params.c
-                 Param("FW_P_LIM_MAX", 30.0), Param("FW_P_LIM_MIN", -30.0),  # same file
-                 # ROMFS/px4fmu_common/init.d/rc.fw_defaults
-                 Param("MIS_TAKEOFF_ALT", 25.0), Param("RTL_RETURN_ALT", 100.0),
-                 # src/modules/commander/commander_params.c
-                 Param("COM_OF_LOSS_T", 1.0),
-                 Param("COM_OBL_RC_ACT", 0, "int"),  # 0 = Position mode
-                 Param("COM_LOW_BAT_ACT", 0, "int"),  # 0 = warning only
-                 Param("MAV_SYS_ID", 1, "int")]
-    return {p.name: p for p in items + common}
+    items = ardupilot_params() if flavor == "ardupilot" else px4_params()
+    return {p.name: p for p in items + [Param("SIM_BATT_CAP_J", battery.capacity_j)]}
 
 
-@dataclass(frozen=True)
-class Nav:
-    """What the active mode is flying: a lateral target, an altitude and a speed."""
-
-    lateral: LateralTarget
-    up_m: float
-    airspeed_m_s: float
-    climb_rate_m_s: float | None = None
-    active_radius_m: int = 0  # ArduPlane GUIDED: DO_REPOSITION param3 until re-entry
-
-
-class Autopilot:
+class Autopilot(ArduPlaneMixin, Px4Mixin):
     def __init__(self, flavor: str, airframe: FixedWingSettings,
                  battery: BatterySettings, params: dict[str, float] | None = None) -> None:
         if flavor not in ("ardupilot", "px4"):
@@ -189,6 +154,7 @@ class Autopilot:
         self._takeoff_alt: float | None = None
 
     # -- parameters -----------------------------------------------------------------
+
     def p(self, name: str) -> float:
         return self.params[name].value
 
@@ -206,6 +172,7 @@ class Autopilot:
         return self.params[name]
 
     # -- names and status -----------------------------------------------------------
+
     @property
     def mode_name(self) -> str:
         return mode_name(self.flavor, self.custom_mode)
@@ -231,6 +198,7 @@ class Autopilot:
         return max(abs(r), 1.0), r >= 0
 
     # -- mode changes ---------------------------------------------------------------
+
     def set_mode(self, t_s: float, custom_mode: int) -> int:
         """Switch to ``custom_mode``; returns a MAV_RESULT."""
         if custom_mode not in self.modes.values():
@@ -303,6 +271,7 @@ class Autopilot:
         return Nav(LateralTarget("loiter", 0.0, 0.0, radius, cw), alt, self._speed_limits()[1])
 
     # -- arming ---------------------------------------------------------------------
+
     def arm(self, t_s: float, arm: bool, force: bool = False) -> int:
         if arm:
             if not self.armed:
@@ -318,6 +287,7 @@ class Autopilot:
         return ACCEPTED
 
     # -- commands -------------------------------------------------------------------
+
     def command(self, t_s: float, command: int, params: tuple[float, ...],
                 position: tuple[float, float, float] | None = None,
                 frame: int | None = None) -> int:
@@ -367,153 +337,15 @@ class Autopilot:
             return ACCEPTED
         return UNSUPPORTED
 
-    def guided_waypoint(self, t_s: float, position: tuple[float, float, float]) -> bool:
-        """MISSION_ITEM_INT with current = 2, the classic guided waypoint (GCS_Common.cpp
-        handle_mission_item -> ArduPlane ModeGuided::handle_guided_request): accepted
-        only in GUIDED, where the plane flies to the point and loiters about it with the
-        present guided radius and direction. Returns False (MAV_MISSION_ERROR) else."""
-        if (self.flavor != "ardupilot" or not self._is("GUIDED") or self._nav is None
-                or not all(math.isfinite(c) for c in position[:2])):
-            return False
-        e, n, up = position
-        lat = replace(self._nav.lateral, kind="loiter", east_m=e, north_m=n)
-        self._heading_hold = None
-        self._nav = replace(self._nav, lateral=lat,
-                            up_m=up if math.isfinite(up) else self._nav.up_m)
-        return True
-
-    def change_altitude(self, t_s: float, up_m: float) -> bool:
-        """MISSION_ITEM_INT with current = 3 (ArduPlane handle_change_alt_request): the
-        altitude of whatever the plane is flying to; always ACCEPTED by ArduPlane."""
-        if self.flavor == "ardupilot" and self._nav is not None and math.isfinite(up_m):
-            self._nav = replace(self._nav, up_m=up_m, climb_rate_m_s=None)
-        return self.flavor == "ardupilot"
-
-    def _px4_change_speed(self, p: tuple[float, ...]) -> int:
-        """MAV_CMD_DO_CHANGE_SPEED on PX4 (navigator_main.cpp): param2 > 0 sets the cruise
-        airspeed, otherwise it resets to FW_AIRSPD_TRIM; always ACCEPTED; the position
-        controller clamps to FW_AIRSPD_MIN..MAX. In OFFBOARD it holds only until the next
-        setpoint (FixedwingPositionControl.cpp resets cruising_speed with each one)."""
-        lo, trim, hi = self._speed_limits()
-        speed = min(max(p[1], lo), hi) if math.isfinite(p[1]) and p[1] > 0 else trim
-        if self._is("OFFBOARD"):
-            self._px4_speed = speed
-        elif self._nav is not None:
-            self._nav = replace(self._nav, airspeed_m_s=speed)
-        return ACCEPTED
-
-    def _px4_orbit(self, t_s: float, p: tuple[float, ...],
-                   position: tuple[float, float, float] | None) -> int:
-        """MAV_CMD_DO_ORBIT on PX4 fixed-wing: commander switches to AUTO.LOITER and the
-        navigator (navigator_main.cpp) loiters about param5/6 (NaN: here) at param7
-        (NaN: current altitude) with radius |param1| (NaN: NAV_LOITER_RAD),
-        counter-clockwise when param1 < 0. Velocity (param2) and yaw behaviour (param3)
-        are not used by fixed-wing; the cruise speed resets to trim on entering loiter."""
-        if not self.armed:
-            return DENIED
-        e, n, up, _ = self._here()
-        if position is not None:
-            if math.isfinite(position[0]) and math.isfinite(position[1]):
-                e, n = position[0], position[1]
-            if math.isfinite(position[2]):
-                up = position[2]
-        radius, cw = self._loiter_radius()
-        if math.isfinite(p[0]) and abs(p[0]) > 0:
-            radius, cw = abs(p[0]), p[0] > 0
-        was_loiter = self._is("AUTO.LOITER")
-        speed = self._nav.airspeed_m_s if (was_loiter and self._nav) else \
-            self._speed_limits()[1]
-        self.set_mode(t_s, self.modes["AUTO.LOITER"])
-        self._nav = Nav(LateralTarget("loiter", e, n, radius, cw), up, speed)
-        return ACCEPTED
-
     def _do_reposition(self, t_s: float, p: tuple[float, ...],
                        position: tuple[float, float, float] | None) -> int:
         if position is None or not all(math.isfinite(c) for c in position[:2]):
             return DENIED
-        e, n, up = position
         if self.flavor == "px4":
-            if not self.armed:
-                return DENIED
-            self.set_mode(t_s, self.modes["AUTO.LOITER"])
-            radius, cw = self._loiter_radius()
-            alt = up if math.isfinite(up) else self._here()[2]
-            self._nav = Nav(LateralTarget("loiter", e, n, radius, cw), alt,
-                            self._speed_limits()[1])
-            return ACCEPTED
-        change_mode = math.isfinite(p[1]) and (int(p[1])
-                                                & ids.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE)
-        if not (change_mode or self._is("GUIDED")):
-            return FAILED
-        self.set_mode(t_s, self.modes["GUIDED"])
-        assert self._nav is not None
-        # ArduPlane (GCS_MAVLink_Plane.cpp handle_command_int_do_reposition, mode_guided
-        # set_radius_and_direction, Plane::update_loiter): param3 > 0 sets the guided
-        # radius in whole metres, kept until GUIDED is re-entered; a radius <= 1 m means
-        # WP_LOITER_RAD (its sign: direction) unless param4 asks for counter-clockwise.
-        active = self._nav.active_radius_m
-        if math.isfinite(p[2]) and p[2] > 0:
-            active = int(min(p[2], 65535.0))
-        ccw = math.isfinite(p[3]) and p[3] != 0
-        if active > 1:
-            radius, cw = float(active), not ccw
-        else:
-            radius, cw = self._loiter_radius()
-            cw = cw and not ccw
-        alt = up if math.isfinite(up) else self._nav.up_m
-        self._heading_hold = None  # DO_REPOSITION cancels heading control
-        self._nav = replace(self._nav, lateral=LateralTarget("loiter", e, n, radius, cw),
-                            up_m=alt, active_radius_m=active)
-        return ACCEPTED
-
-    def _guided_slew(self, command: int, p: tuple[float, ...],
-                     position: tuple[float, float, float] | None, frame: int | None) -> int:
-        if not self._is("GUIDED") or self._nav is None:
-            return FAILED
-        # ArduPlane GCS_MAVLink_Plane.cpp handle_command_int_guided_slew_commands and
-        # mode_guided.cpp handle_change_airspeed.
-        if command == CMD_GUIDED_CHANGE_SPEED:
-            lo, _, hi = self._speed_limits()
-            if int(p[0]) != 0:
-                return DENIED  # SPEED_TYPE_AIRSPEED only
-            if not (math.isfinite(p[1]) and lo <= p[1] <= hi):
-                return FAILED  # outside AIRSPEED_MIN..MAX: handle_change_airspeed fails
-            self._nav = replace(self._nav, airspeed_m_s=p[1])
-            return ACCEPTED
-        if command == CMD_GUIDED_CHANGE_ALTITUDE:
-            if position is None or frame not in (FRAME_GLOBAL, FRAME_GLOBAL_REL):
-                return DENIED
-            up = position[2]
-            raw_z = up if frame == FRAME_GLOBAL_REL else up + self.home_alt_amsl_m
-            if not math.isfinite(up) or abs(raw_z) < 1e-6:
-                return DENIED  # z = 0 is refused
-            rate = abs(p[2]) if math.isfinite(p[2]) and p[2] != 0 else None
-            self._nav = replace(self._nav, up_m=up, climb_rate_m_s=rate)
-            return ACCEPTED
-        if not (math.isfinite(p[1]) and 0.0 <= p[1] < 360.0):
-            return DENIED
-        kind = int(p[0]) if math.isfinite(p[0]) else -1
-        if kind == 2:  # HEADING_TYPE_DEFAULT: back to the autopilot's own navigation
-            self._heading_hold = None
-            return ACCEPTED
-        if kind not in (0, 1):
-            return DENIED
-        limit = max(p[2], 0.05) if math.isfinite(p[2]) else 0.05
-        course = math.radians(p[1])
-        self._heading_hold = LateralTarget("course_p", course_rad=course,
-                                           accel_limit_m_s2=limit, use_heading=kind == 1)
-        return ACCEPTED
+            return self._px4_reposition(t_s, position)
+        return self._ap_reposition(t_s, p, position)
 
     # -- setpoint messages ----------------------------------------------------------
-    def _note_setpoint(self, t_s: float) -> None:
-        self._setpoint_times.append(t_s)
-        self._setpoint_t = t_s
-
-    def setpoint_stream_ok(self, t_s: float) -> bool:
-        """PX4's offboard availability (commander/HealthAndArmingChecks/checks/
-        offboardCheck.cpp): one setpoint newer than COM_OF_LOSS_T is enough; no rate is
-        demanded before the switch (the 2 Hz of the docs is what keeps it alive)."""
-        return t_s - self._setpoint_t < self.p("COM_OF_LOSS_T")
 
     def on_position_target_global(self, t_s: float, frame: int, type_mask: int,
                                   position: tuple[float, float, float],
@@ -525,14 +357,7 @@ class Autopilot:
             self._px4_setpoint(t_s, type_mask, position, frame in GLOBAL_FRAMES,
                                velocity_ned)
             return
-        if not self._is("GUIDED") or self._nav is None:
-            return
-        if frame not in GLOBAL_FRAMES:
-            self._text(SEV_WARNING, "Invalid coord frame in SET_POSTION_TARGET_GLOBAL_INT")
-            return
-        if not type_mask & Z_IGNORE and math.isfinite(position[2]):
-            self._nav = replace(self._nav, up_m=position[2], climb_rate_m_s=None)
-        # latitude, longitude, velocity, acceleration and yaw: ignored, as ArduPlane
+        self._ap_position_target_global(frame, type_mask, position)
 
     def on_position_target_local(self, t_s: float, frame: int, type_mask: int,
                                  north_m: float, east_m: float, down_m: float,
@@ -543,70 +368,14 @@ class Autopilot:
             ok = frame == FRAME_LOCAL_NED
             self._px4_setpoint(t_s, type_mask, (east_m, north_m, -down_m), ok, velocity_ned)
             return
-        if not self._is("GUIDED") or self._nav is None or frame != FRAME_LOCAL_OFFSET_NED:
-            return
-        if math.isfinite(down_m):
-            self._nav = replace(self._nav, up_m=self._nav.up_m - down_m)
-            self._text(SEV_INFO, f"Change alt to {self._nav.up_m:.1f}")
-
-    def _px4_setpoint(self, t_s: float, type_mask: int, pos: tuple[float, float, float],
-                      frame_ok: bool,
-                      velocity_ned: tuple[float, float, float] | None = None) -> None:
-        """An offboard position setpoint as PX4 fixed-wing takes it.
-
-        PX4's mavlink receiver drops the whole position when any of the X/Y/Z ignore
-        bits is set, and the whole velocity when any VX/VY/VZ bit is; every setpoint
-        message still counts as offboard proof of life. The fixed-wing position
-        controller (src/modules/fw_pos_control/FixedwingPositionControl.cpp) then flies
-        a position alone straight at the point (navigateWaypoint), and a position with
-        a full velocity along the line through the point in the velocity's direction
-        (navigatePathTangent); a velocity without a position does not fly a fixed-wing
-        (PX4 issues 26312, 19078): the sim keeps the previous target. Each new setpoint
-        resets the cruise speed to FW_AIRSPD_TRIM (cruising_speed = NAN there)."""
-        if not frame_ok:
-            return
-        self._note_setpoint(t_s)  # any setpoint is proof of life for offboard
-        self._px4_att = None
-        self._px4_speed = None
-        if type_mask & POS_IGNORE or not all(math.isfinite(c) for c in pos):
-            return
-        vel = None
-        if (velocity_ned is not None and not type_mask & VEL_IGNORE
-                and all(math.isfinite(c) for c in velocity_ned)
-                and math.hypot(velocity_ned[0], velocity_ned[1]) > 1e-3):
-            vel = velocity_ned
-        self._px4_goal = (pos[0], pos[1], pos[2], vel)
+        self._ap_position_target_local(frame, down_m)
 
     def on_attitude_target(self, t_s: float, type_mask: int, roll_rad: float,
                            pitch_rad: float, thrust: float) -> None:
         if self.flavor == "px4":
-            # src/modules/mavlink/mavlink_receiver.cpp: with the attitude bit clear a
-            # fixed-wing gets vehicle_attitude_setpoint (thrust on body x) and the
-            # offboard attitude mode; there is no lapse but COM_OF_LOSS_T.
-            self._note_setpoint(t_s)
-            if (not type_mask & ATT_ATTITUDE_IGNORE and math.isfinite(roll_rad)
-                    and math.isfinite(pitch_rad) and math.isfinite(thrust)):
-                self._px4_att = (roll_rad, pitch_rad, min(max(thrust, 0.0), 1.0))
+            self._px4_attitude_target(t_s, type_mask, roll_rad, pitch_rad, thrust)
             return
-        if not self._is("GUIDED"):
-            return
-        # ArduPlane GCS_MAVLink_Plane.cpp (SET_ATTITUDE_TARGET): the angles come from the
-        # quaternion; with the attitude bit (128) clear all of them are used, else the
-        # body-rate ignore bits pick the angles: bit 1 clear -> roll, bit 2 clear ->
-        # pitch (type_mask 198 = roll only). Bit 64 clear: throttle. Each lapses after 3 s.
-        t_roll, roll, t_pitch, pitch = self._forced_att or (-math.inf, 0.0, -math.inf, 0.0)
-        all_angles = not type_mask & ATT_ATTITUDE_IGNORE
-        if (all_angles or not type_mask & ATT_ROLL_RATE_IGNORE) and math.isfinite(roll_rad):
-            t_roll, roll = t_s, roll_rad
-        if (all_angles or not type_mask & ATT_PITCH_RATE_IGNORE) and math.isfinite(pitch_rad):
-            t_pitch, pitch = t_s, pitch_rad
-        self._forced_att = (t_roll, roll, t_pitch, pitch)
-        if not type_mask & ATT_THROTTLE_IGNORE and math.isfinite(thrust):
-            self._forced_thr = (t_s, min(max(thrust, 0.0), 1.0))
-
-    def attitude_override_active(self, t_s: float) -> bool:
-        """True while a SET_ATTITUDE_TARGET roll is in force (3 s after the last one)."""
-        return self._forced_att is not None and t_s - self._forced_att[0] < ATTITUDE_LAPSE_S
+        self._ap_attitude_target(t_s, type_mask, roll_rad, pitch_rad, thrust)
 
     def _p_or(self, name: str, default: float) -> float:
         param = self.params.get(name)
@@ -617,39 +386,9 @@ class Autopilot:
         where a parameter is not implemented)."""
         lo, _, hi = self._speed_limits()
         up = 0.0 if state is None else state.up_m
-        if self.flavor == "ardupilot":
-            roll = self._p_or("ROLL_LIMIT_DEG", 65.0)
-            p_max = self._p_or("PTCH_LIM_MAX_DEG", 25.0)
-            p_min = self._p_or("PTCH_LIM_MIN_DEG", -20.0)
-            period = self._p_or("NAVL1_PERIOD", 15.0)  # SITL plane.parm
-            damping = self._p_or("NAVL1_DAMPING", 0.75)
-            climb = self._p_or("TECS_CLMB_MAX", 5.0)
-            sink = self._p_or("TECS_SINK_MAX", 5.0)
-            tconst = self._p_or("TECS_TIME_CONST", 5.0)
-            thr_max = self._p_or("THR_MAX", 100.0) / 100.0
-            heading_p = math.radians(self._p_or("GUIDED_P", 5000.0) / 100.0)  # cd per rad
-            prefix, trim, thr_min = "TECS_", self._p_or("TRIM_THROTTLE", 50.0) / 100.0, \
-                self._p_or("THR_MIN", 0.0) / 100.0
-            slew = self._p_or("THR_SLEWRATE", 100.0) / 100.0
-            # AP_TECS _update_pitch_limits: TECS_PITCH_MAX 15 (0: PTCH_LIM_MAX_DEG)
-            tecs_pitch = (self._p_or("TECS_PITCH_MAX", 15.0) or p_max,
-                          self._p_or("TECS_PITCH_MIN", 0.0) or p_min)
-        else:
-            roll = self._p_or("FW_R_LIM", 50.0)
-            p_max = self._p_or("FW_P_LIM_MAX", 30.0)
-            p_min = self._p_or("FW_P_LIM_MIN", -30.0)
-            period = self._p_or("NPFG_PERIOD", 10.0)
-            damping = self._p_or("NPFG_DAMPING", 0.7)
-            climb = self._p_or("FW_T_CLMB_MAX", 5.0)
-            sink = self._p_or("FW_T_SINK_MAX", 5.0)
-            tconst = self._p_or("FW_T_ALT_TC", 5.0)
-            thr_max = self._p_or("FW_THR_MAX", 1.0)
-            heading_p = math.radians(50.0)
-            # PX4's TECS has the same energy split; its FW_T_* gains are taken as
-            # ArduPlane's where not given (FW_THR_TRIM, FW_THR_MIN, FW_THR_SLEW_MAX).
-            prefix, trim = "FW_T_", self._p_or("FW_THR_TRIM", 0.6)
-            thr_min, slew = self._p_or("FW_THR_MIN", 0.0), self._p_or("FW_THR_SLEW_MAX", 0.0)
-            tecs_pitch = (p_max, p_min)
+        (roll, p_max, p_min, period, damping, climb, sink, tconst, thr_max, heading_p,
+         prefix, trim, thr_min, slew, tecs_pitch) = (
+            self._ap_limits() if self.flavor == "ardupilot" else self._px4_limits())
         d = TecsParams()
         tecs = replace(
             d, sink_min_m_s=self._p_or(prefix + "SINK_MIN", d.sink_min_m_s),
@@ -674,6 +413,7 @@ class Autopilot:
             eas2tas=eas2tas(self.home_alt_amsl_m + up), tecs=tecs)
 
     # -- the loop -------------------------------------------------------------------
+
     def tick(self, t_s: float, state: PlantState) -> PlantCommand:
         first = self._state is None
         self._state = state
@@ -727,42 +467,6 @@ class Autopilot:
         return nav.lateral, LongitudinalTarget(self._takeoff_alt, nav.airspeed_m_s,
                                                takeoff=True)
 
-    def _offboard_targets(self, state: PlantState,
-                          nav: Nav) -> tuple[LateralTarget, LongitudinalTarget]:
-        """What PX4 fixed-wing flies in OFFBOARD (FixedwingPositionControl.cpp)."""
-        trim = self._speed_limits()[1]
-        if self._px4_att is not None:  # attitude + thrust: no altitude or speed loop
-            roll, pitch, thrust = self._px4_att
-            return (LateralTarget("bank", bank_rad=roll),
-                    LongitudinalTarget(state.up_m, trim, pitch_rad=pitch,
-                                       thrust_fraction=thrust))
-        if self._px4_goal is None:
-            return nav.lateral, LongitudinalTarget(nav.up_m, nav.airspeed_m_s)
-        e, n, up, vel = self._px4_goal
-        speed = trim if self._px4_speed is None else self._px4_speed
-        lon = LongitudinalTarget(up, speed)
-        if vel is not None:  # AUTO_PATH: the line through the point along the velocity
-            d = math.hypot(vel[0], vel[1])
-            ahead = (e + 1000.0 * vel[1] / d, n + 1000.0 * vel[0] / d)
-            return LateralTarget("line", ahead[0], ahead[1], origin_east_m=e,
-                                 origin_north_m=n), lon
-        de, dn = e - state.east_m, n - state.north_m
-        # handle_setpoint_type: laterally at the point but off in height by more than
-        # NAV_FW_ALT_RAD (10 m), it loiters at NAV_LOITER_RAD until the height is made.
-        accept = PX4_SWITCH_DISTANCE_S * max(math.hypot(state.ground_vel_east_m_s,
-                                                        state.ground_vel_north_m_s), 1.0)
-        if abs(up - state.up_m) > PX4_NAV_FW_ALT_RAD_M and (
-                math.hypot(de, dn) < accept or self._px4_loitering):
-            self._px4_loitering = True
-            radius, cw = self._loiter_radius()
-            return LateralTarget("loiter", e, n, radius, cw), lon
-        self._px4_loitering = False
-        if math.hypot(de, dn) < 1e-3:
-            return LateralTarget("course", course_rad=state.yaw_rad), lon
-        # navigateWaypoint: the path tangent points from the aircraft to the point, so
-        # it flies at it, over it, and turns back to it (no loiter about a reached point)
-        return LateralTarget("course", course_rad=math.atan2(de, dn)), lon
-
     def _failsafes(self, t_s: float, state: PlantState) -> None:
         if self.flavor == "px4" and self._is("OFFBOARD"):
             if t_s - self._setpoint_t > self.p("COM_OF_LOSS_T"):
@@ -780,18 +484,3 @@ class Autopilot:
             if action != 0:
                 self.set_mode(t_s, self.modes["RTL" if self.flavor == "ardupilot"
                                               else "AUTO.RTL"])
-
-    def _offboard_lost(self, t_s: float) -> None:
-        """COM_OBL_RC_ACT, through PX4's fallback chain (commander/failsafe/
-        framework.cpp): Position, Altitude and Stabilized can only run with manual
-        control input, which the sim never has, so actions 0-2 fall through to Hold
-        (AUTO.LOITER), as a real PX4 without RC does."""
-        action = int(self.p("COM_OBL_RC_ACT"))
-        names = {0: "AUTO.LOITER", 1: "AUTO.LOITER", 2: "AUTO.LOITER", 3: "AUTO.RTL",
-                 4: "AUTO.LAND", 5: "AUTO.LOITER"}
-        self._text(SEV_CRITICAL, "Failsafe: offboard signal lost")
-        if action in names:
-            self.set_mode(t_s, self.modes[names[action]])
-        else:  # 6 terminate, 7 disarm
-            self.set_mode(t_s, self.modes["AUTO.LOITER"])
-            self.arm(t_s, False, force=True)

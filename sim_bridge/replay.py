@@ -221,9 +221,9 @@ METRIC_LABELS = {
     "alt_err_range_m": "altitude about the command: range, m",
     "alt_err_std_m": "altitude about the command: std, m",
     "climb_std_m_s": "climb rate: std, m/s",
-    "climb_abs_p95_m_s": "climb rate: p95 of |climb|, m/s",
+    "climb_abs_p95_m_s": "climb rate: p95 of abs(climb), m/s",
     "climb_1s_std_m_s": "climb rate, 1 s mean: std, m/s",
-    "climb_1s_abs_p95_m_s": "climb rate, 1 s mean: p95 of |climb|, m/s",
+    "climb_1s_abs_p95_m_s": "climb rate, 1 s mean: p95 of abs(climb), m/s",
     "climb_swing_after_speed_step_m_s": "climb (1 s mean) swing in 3 s after a speed step "
                                         ">= 0.3 m/s (median peak-to-peak), m/s",
     "height_swing_after_speed_step_m": "height swing in 3 s after a speed step >= 0.3 m/s "
@@ -275,8 +275,9 @@ def markdown(summary: dict[str, dict[str, float]],
         lines.append(f"| {label} | {s['real']:.2f} | {s['sim']:.2f} | {s['ratio']:.2f} | "
                      f"{verdict} |")
     lines.append("")
-    for key, why in EXCEPTIONS.items():
-        lines.append(f"- {METRIC_LABELS[key]}: {why}.")
+    for why in dict.fromkeys(EXCEPTIONS.values()):
+        rows = "; ".join(METRIC_LABELS[k] for k, w in EXCEPTIONS.items() if w == why)
+        lines.append(f"Exceptions ({rows}): {why}.")
     lines += ["", "| flight | " + " | ".join(METRIC_LABELS) + " |",
               "|---|" + "---|" * len(METRIC_LABELS)]
     for name, v in per.items():
