@@ -8,19 +8,20 @@ equals the paper's exact F V (planner.power.thrust_power_w) for the same motion.
 
 Two presets (``AIRFRAMES``):
 
-* ``small-uav`` (default of ``shadowwing sim``): close to ArduPilot's built-in SITL plane
-  (libraries/SITL/SIM_Plane.cpp and SIM_Plane.h, master of 2025): 2.0 kg; wing area
+* ``small-uav`` (default of ``shadowwing sim``): ArduPilot's built-in SITL plane
+  (libraries/SITL/SIM_Plane.cpp and SIM_Plane.h, ArduPilot 4.7.0-dev): 2.0 kg; wing area
   0.45 m^2, span 1.88 m, Oswald factor 0.9 (the last_letter "skywalker_2013" numbers the
-  SITL model uses); maximum thrust m g / hover_throttle = 2 * 9.80665 / 0.7 = 28.0 N
-  (SIM_Plane.cpp scales full throttle to that force). Induced drag from the polar:
-  c2 = 2 m^2 g^2 / (rho S pi e AR) = 62.8 kg m^3 s^-4 at sea-level density 1.225.
-  Parasitic drag: the SITL model's c_drag_p = 0.0025 gives a lift-to-drag ratio above 40
-  and a 10 W cruise, not a real 2 kg airframe; the preset uses C_D0 = 0.03 (a typical
-  small UAV with fuselage and tail), c1 = rho S C_D0 / 2 = 8.27e-3 kg/m, about 90 W at
-  22 m/s. Stall: C_L,max = 1.2 (SITL's sigmoid lift curve peaks far higher, C_L = 3.8,
-  which no real wing reaches), 1 g stall speed sqrt(2 m g / (rho S C_L,max)) = 7.7 m/s,
-  below ArduPlane's AIRSPEED_MIN of 10 m/s. Roll: first-order lag 0.5 s, ArduPlane's
-  SITL RLL2SRV_TCONST (Tools/autotest/default_params/plane.parm); rate limit 180 deg/s.
+  SITL model uses); maximum thrust m g / hover_throttle = 2 * 9.80665 / 0.7 = 28.0 N,
+  linear in throttle (SIM_Plane.cpp scales full throttle to that force). Drag: the SITL's
+  parasitic c_drag_p = 0.1 and the polar's induced drag, c1 = rho S C_D0 / 2 and
+  c2 = 2 m^2 g^2 / (rho S pi e AR), taken at the density of the SITL's flight altitude
+  (ISA at 684 m, CMAC home 584 m + 100 m: 1.147 kg/m^3; the SITL forms its forces from
+  the EAS): c1 = 2.58e-2 kg/m, c2 = 67.1 kg m^3 s^-4, 6.1 N at 15 m/s, the 22 % throttle
+  the SITL cruises at (20 % in the recorded traces). Lift: C_L = 0.56 + 6.9 alpha
+  (c_lift_0, c_lift_a), for the reported pitch. Stall: C_L,max = 1.2 assumed (the SITL's
+  curve reaches 3.8 before it stalls, which no real wing does), 1 g stall speed
+  sqrt(2 m g / (rho S C_L,max)) = 8.0 m/s, below ArduPlane's AIRSPEED_MIN of 10 m/s.
+  Roll: first-order lag 0.5 s; rate limit 180 deg/s.
   Battery: 4S 5000 mAh LiPo, 14.8 V * 5 Ah = 74 Wh = 266.4 kJ.
 * ``paper``: the paper's Table I airframe (planner.settings.FixedWingSettings): 4 kg,
   c1 = 9.26e-4 kg/m, c2 = 2050 kg m^3 s^-4, g = 9.8, speeds 4..30 m/s (Table I's v_min
@@ -102,19 +103,22 @@ class Airframe:
 
 
 def _small_uav() -> Airframe:
-    rho, mass, g = 1.225, 2.0, 9.80665
+    mass, g = 2.0, 9.80665
+    # SITL flight altitude: ISA density at 684 m (the SITL's drag scales with the EAS)
+    rho = 1.225 * (1.0 - 2.25577e-5 * 684.0) ** 4.2559
     area, span, oswald = 0.45, 1.88, 0.9
     aspect = span * span / area
-    cd0, cl_max = 0.03, 1.2
+    cd0, cl_max = 0.1, 1.2
     return Airframe(
         name="small-uav", mass_kg=mass, c1_kg_m=0.5 * rho * area * cd0,
         c2_kg_m3_s4=2.0 * mass**2 * g**2 / (rho * area * math.pi * oswald * aspect),
         stall_speed_m_s=math.sqrt(2.0 * mass * g / (rho * area * cl_max)), v_max_m_s=35.0,
         thrust_max_n=mass * g / 0.7, battery_capacity_j=14.8 * 5.0 * 3600.0, gravity_m_s2=g,
         bank_max_deg=75.0, roll_tau_s=0.5, roll_rate_max_deg_s=180.0, path_tau_s=0.7,
-        wing_area_m2=area, lift_slope_per_rad=5.0, lift_zero_alpha=0.3,
-        source="ArduPilot libraries/SITL/SIM_Plane.cpp/.h (mass, wing, thrust); "
-               "C_D0 0.03 and C_L,max 1.2 assumed; 4S 5000 mAh battery")
+        wing_area_m2=area, lift_slope_per_rad=6.9, lift_zero_alpha=0.56,
+        air_density_kg_m3=rho,
+        source="ArduPilot libraries/SITL/SIM_Plane.cpp/.h (mass, wing, thrust, c_drag_p "
+               "0.1, lift curve) at 684 m AMSL; C_L,max 1.2 assumed; 4S 5000 mAh battery")
 
 
 def _paper() -> Airframe:

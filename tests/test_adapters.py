@@ -506,7 +506,9 @@ def test_closed_loop_attitude_in_crosswind_and_from_far_away():
     course); and a start 390 m off, flying the opposite way."""
     f = fly("ardupilot", "attitude", WEAVE, plant_settings=PlantSettings(wind_east_m_s=5.0))
     _clean(f)
-    assert f.median < 4.0 and f.p95 < 7.0
+    # TECS trades height for those speed swings and the SITL plane's drag (22 % throttle
+    # at 15 m/s) takes thrust to win them back: metres more than the old sim's 4
+    assert f.median < 5.0 and f.p95 < 7.0
     f = fly("ardupilot", "attitude", STRAIGHT, start_offset=(250.0, 300.0, -30.0),
             start_course_deg=180.0, settle_s=45.0)
     _clean(f)
