@@ -46,6 +46,8 @@ from sim_bridge.tecs import AirspeedFilter, Tecs, TecsInput, TecsParams
 
 __all__ = ["Guidance", "GuidanceLimits", "LateralTarget", "LongitudinalTarget", "eas2tas"]
 
+ALT_TARGET_PERIOD_S = 0.1  # ArduPlane's adjust_altitude_target task runs at 10 Hz (Plane.cpp)
+
 
 @dataclass(frozen=True)
 class GuidanceLimits:
@@ -115,6 +117,7 @@ class Guidance:
     def reset(self) -> None:
         self._t_last: float | None = None
         self._h_cmd: float | None = None  # height fed to TECS (slewed at a commanded rate)
+        self._h_cmd_t_s = -math.inf  # when the slewed height was last moved
         self._last_nu = 0.0
         self.tecs = Tecs()
         self.airspeed_sensor = AirspeedFilter()
@@ -247,8 +250,12 @@ class Guidance:
         rate = tgt.max_climb_rate_m_s
         if rate is None:
             self._h_cmd = tgt.up_m
-        else:
-            self._h_cmd += _clip(tgt.up_m - self._h_cmd, -rate * dt, rate * dt)
+        elif s.t_s - self._h_cmd_t_s >= ALT_TARGET_PERIOD_S - 1e-9:
+            # ArduPlane's GUIDED altitude slew (ModeGuided::update_target_altitude, 10 Hz):
+            # the interim target is the current height moved by at most rate x period
+            step = rate * min(s.t_s - self._h_cmd_t_s, 1.0)
+            self._h_cmd = _clip(tgt.up_m, s.up_m - step, s.up_m + step)
+            self._h_cmd_t_s = s.t_s
         v = max(s.airspeed_m_s, 1.0)
         eas = s.pitot_airspeed_m_s
         if not math.isfinite(eas):

@@ -103,8 +103,9 @@ def real_response(tr: Trace) -> Response:
 
 
 def replay(tr: Trace, plant_settings: PlantSettings | None = None,
-           step_s: float = STEP_S) -> Response:
-    """Fly the trace's commands in the simulator from the trace's state at t_s = 0."""
+           step_s: float = STEP_S, alt_rate_m_s: float = 0.0) -> Response:
+    """Fly the trace's commands in the simulator from the trace's state at t_s = 0;
+    ``alt_rate_m_s`` is the GUIDED_CHANGE_ALTITUDE rate sent (the flights sent 0)."""
     settings = plant_settings or PlantSettings(home_alt_m=HOME_ALT_AMSL_M, pitot_model="sitl")
     t = tr["t_s"]
     k0 = int(np.argmin(np.abs(t)))
@@ -135,7 +136,7 @@ def replay(tr: Trace, plant_settings: PlantSettings | None = None,
             ap.command(sim_t, ids.MAV_CMD_GUIDED_CHANGE_SPEED, (0.0, spd, 0.0, 0.0))
             last_speed = spd
         if math.isfinite(alt) and alt != last_alt:
-            ap.command(sim_t, ids.MAV_CMD_GUIDED_CHANGE_ALTITUDE, (0.0, 0.0, 0.0, 0.0),
+            ap.command(sim_t, ids.MAV_CMD_GUIDED_CHANGE_ALTITUDE, (0.0, 0.0, alt_rate_m_s, 0.0),
                        (math.nan, math.nan, alt), ids.MAV_FRAME_GLOBAL_RELATIVE_ALT)
             last_alt = alt
         event = tr.cmd_event[k]
@@ -244,7 +245,8 @@ EXCEPTIONS = {"climb_std_m_s": _OSCILLATION, "climb_abs_p95_m_s": _OSCILLATION,
               "climb_swing_after_speed_step_m_s": _OSCILLATION}
 
 
-def compare(paths: list[str | Path], plant_settings: PlantSettings | None = None
+def compare(paths: list[str | Path], plant_settings: PlantSettings | None = None,
+            alt_rate_m_s: float = 0.0
             ) -> tuple[dict[str, dict[str, float]], dict[str, dict[str, dict[str, float]]]]:
     """(summary per metric: real and sim means over the flights, ratio, within,
     per-flight {name: {"real": ..., "sim": ...}})."""
@@ -252,7 +254,8 @@ def compare(paths: list[str | Path], plant_settings: PlantSettings | None = None
     for p in paths:
         tr = load_trace(p)
         per[tr.name] = {"real": metrics(real_response(tr)),
-                        "sim": metrics(replay(tr, plant_settings))}
+                        "sim": metrics(replay(tr, plant_settings,
+                                              alt_rate_m_s=alt_rate_m_s))}
     summary = {}
     for key in METRIC_LABELS:
         real = float(np.mean([v["real"][key] for v in per.values()]))
@@ -290,9 +293,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim_bridge.replay", description=__doc__)
     ap.add_argument("traces", nargs="+", help="trace CSV files")
     ap.add_argument("--markdown", action="store_true", help="print the markdown tables")
+    ap.add_argument("--alt-rate", type=float, default=0.0, metavar="M_S",
+                    help="fly the altitude commands with this GUIDED_CHANGE_ALTITUDE rate "
+                         "instead of the recorded 0")
     args = ap.parse_args(argv)
     try:
-        summary, per = compare(args.traces)
+        summary, per = compare(args.traces, alt_rate_m_s=args.alt_rate)
     except TraceError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -179,7 +179,10 @@ def test_altitude_commands_stay_on_the_floor_with_a_rate_tecs_can_follow():
     below = [c for c in adapter.step(0.0, _state(99.0), _Ref(97.5), ENVELOPE)
              if isinstance(c, ChangeAltitude)]
     assert below and below[0].up_m == pytest.approx(ENVELOPE.up_min_m)
-    assert 1.0 <= below[0].rate_m_s <= 5.0  # never 0, ArduPlane's step at maximum rate
+    # never 0 (ArduPlane's 1000 m/s), and high enough that ArduPlane hands TECS a 5 m gap
+    # in one 10 Hz update: a rate of TECS's own climb limit holds the height 2-3x worse
+    # (tests/test_sim_autopilot.py, the replay of docs/simulator.md)
+    assert below[0].rate_m_s >= 50.0
     # a raised floor (the target climbed) raises the command; the ceiling bounds it
     raised = replace(ENVELOPE, up_min_m=130.0)
     adapter.start(1.0, _state(120.0), raised)

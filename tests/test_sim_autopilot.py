@@ -147,6 +147,28 @@ def test_guided_change_speed_heading_altitude():
     assert course == pytest.approx(180.0, abs=3.0)
 
 
+def test_guided_change_altitude_rate_bounds_the_demand_about_the_current_height():
+    """ArduPlane 4.7 (ModeGuided::update_target_altitude, 10 Hz) moves the interim height
+    target at most rate x 0.1 s from the aircraft's current height; rate 0 is 1000 m/s.
+    So a small rate caps the height error TECS sees and the climb is slow; a large one
+    hands TECS the whole step, which TECS slews at TECS_CLMB_MAX."""
+    climbed = {}
+    for rate in (0.0, 1.0):
+        rig = Rig("ardupilot", mode="GUIDED")
+        start = rig.plant.state.up_m
+        assert rig.ap.command(rig.t, apm.CMD_GUIDED_CHANGE_ALTITUDE, (0, 0, rate, 0),
+                              (math.nan, math.nan, start + 20.0),
+                              apm.FRAME_GLOBAL_REL) == apm.ACCEPTED
+        s = rig.run(8.0)[-1]
+        demand = rig.ap.guidance._h_cmd
+        if rate:  # one 10 Hz step from where the aircraft was at the last update
+            assert abs(demand - s.up_m) <= (rate + abs(s.ground_vel_up_m_s)) * 0.1 + 0.05
+        else:
+            assert demand == pytest.approx(start + 20.0)
+        climbed[rate] = s.up_m - start
+    assert climbed[0.0] > 10.0 and climbed[1.0] < 0.25 * climbed[0.0], climbed
+
+
 def test_set_attitude_target_lapses_after_3_s():
     rig = Rig("ardupilot", mode="GUIDED")
     centre = (rig.plant.state.east_m, rig.plant.state.north_m)

@@ -65,11 +65,10 @@ class GuidedTuning:
     alt_refresh_s: float = 2.0
     alt_lead_s: float = 1.0  # the reference altitude is taken this far ahead
     min_up_m: float = 5.0  # never command an altitude below this (z = 0 is DENIED)
-    # GUIDED_CHANGE_ALTITUDE rate: the gap to close over alt_lead_s, inside these bounds.
-    # Rate 0 is a step at the maximum rate (GCS_MAVLink_Plane.cpp); 5 m/s is the default
-    # TECS_CLMB_MAX and TECS_SINK_MAX (libraries/AP_TECS/AP_TECS.cpp).
-    climb_rate_min_m_s: float = 1.0
-    climb_rate_max_m_s: float = 5.0
+    # GUIDED_CHANGE_ALTITUDE rate: ArduPlane moves its height target at most rate x 0.1 s
+    # from the current height each 10 Hz update (mode_guided.cpp), and TECS slews that at
+    # TECS_CLMB_MAX / TECS_SINK_MAX; a lower rate caps the height error TECS can correct.
+    climb_rate_m_s: float = 50.0
     altitude_via_global_target: bool = False  # SET_POSITION_TARGET_GLOBAL_INT instead
     # The along-track law's reference speed and direction this far ahead (overrides
     # SpeedTuning's 0.5 s): TECS follows an airspeed demand with a lag of seconds.
@@ -112,11 +111,9 @@ class _Guided(Adapter):
             r = ref(now_s + t.alt_lead_s)
             up = env.clamp_up_m(round(max(r.up_m, t.min_up_m), 2))
             if self._alt_resend.due(now_s, up):
-                rate = min(max(abs(up - state.up_m) / t.alt_lead_s, t.climb_rate_min_m_s),
-                           t.climb_rate_max_m_s)
                 out.append(GlobalAltitudeTarget(r.east_m, r.north_m, up)
                            if t.altitude_via_global_target
-                           else ChangeAltitude(up, round(rate, 2)))
+                           else ChangeAltitude(up, t.climb_rate_m_s))
                 self._alt_resend.sent(now_s, up)
         return out
 
