@@ -33,7 +33,7 @@ from service.daemon.config import DaemonConfig  # noqa: E402
 from service.daemon.control_loop import ControlLoop  # noqa: E402
 from service.daemon.engagement import Decision, State  # noqa: E402
 from service.daemon.limits import START_UP_MARGIN_M, start_state_in_bounds  # noqa: E402
-from service.daemon.mavlink_io import MavlinkIO  # noqa: E402
+from service.daemon.mavlink import MavlinkIO  # noqa: E402
 from service.daemon.vehicle import Envelope, VehicleState  # noqa: E402
 from wire.geodesy import Home, to_geodetic, to_local  # noqa: E402
 
@@ -65,13 +65,11 @@ class _Wire(MavlinkIO):
     """The MAVLink edge with its transport replaced by a list of what it would send."""
 
     def __init__(self) -> None:
-        super().__init__("udpout:127.0.0.1:9")
+        super().__init__("udpout:127.0.0.1:9", flavor="ardupilot", home=HOME)
         self.sent: list[tuple] = []
-        self._flavor = "ardupilot"
-        self._home = HOME
 
-    def _command_int(self, command, frame, p1, p2, p3, p4, x, y, z):
-        self.sent.append((command, frame, p1, p2, p3, p4, x, y, z))
+    def _emit(self, frame) -> bool:
+        self.sent.append(tuple(frame))
         return True
 
 

@@ -1,4 +1,4 @@
-"""service.daemon.mavlink_io against the real simulator and real pymavlink peers on
+"""service.daemon.mavlink (MavlinkIO) against the real simulator and real pymavlink peers on
 loopback: link and flavour, state in the planner frame, envelope parameters, commands
 and acks, refused NaN, the healthy-only heartbeat, link loss and recovery, garbage,
 signing, MAVProxy beside the daemon. Protocol behaviour is asserted, not flight numbers
@@ -33,16 +33,14 @@ from service.daemon.commands import (  # noqa: E402
     Reposition,
     SetMode,
 )
-from service.daemon.mavlink_io import (  # noqa: E402
-    ENVELOPE_PARAMS,
-    HEARTBEAT_TIMEOUT_FACTOR,
-    MavlinkIO,
-    MavlinkIOError,
+from service.daemon.mavlink import MavlinkIO, MavlinkIOError  # noqa: E402
+from service.daemon.mavlink.decode import ENVELOPE_PARAMS, decode_param_value  # noqa: E402
+from service.daemon.mavlink.encode import (  # noqa: E402
     attitude_type_mask,
-    decode_param_value,
     euler_to_quaternion,
-    split_url,
 )
+from service.daemon.mavlink.io import split_url  # noqa: E402
+from service.daemon.mavlink.link import HEARTBEAT_TIMEOUT_FACTOR  # noqa: E402
 from service.scenario_files import load_scenario  # noqa: E402
 from sim_bridge.runner import SimHandle, SimOptions  # noqa: E402
 from wire.geodesy import DEFAULT_HOME, to_local  # noqa: E402

@@ -20,7 +20,7 @@ assert "MAVLINK20" not in os.environ
 from pymavlink import mavutil
 v1 = mavutil.mavlink
 assert v1.WIRE_PROTOCOL_VERSION == "1.0"
-import service.daemon.mavlink_io as io
+import service.daemon.mavlink.link as io
 import sim_bridge.mavlink_endpoint as ep
 from planner.settings import BatterySettings
 from sim_bridge.airframes import airframe

@@ -29,12 +29,12 @@ def test_frame_sets():
 
 
 def test_sim_and_daemon_use_the_shared_values():
-    from service.daemon import mavlink_io
+    from service.daemon.mavlink import encode
     from sim_bridge import autopilot
 
     assert autopilot.ACCEPTED == mav.MAV_RESULT_ACCEPTED
     assert autopilot.CMD_DO_REPOSITION == mav.MAV_CMD_DO_REPOSITION
     assert autopilot.FRAME_GLOBAL_REL_INT == mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     assert autopilot.GLOBAL_FRAMES is ids.GLOBAL_FRAMES
-    assert mavlink_io.ATT_ATTITUDE_IGNORE == mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-    assert mavlink_io.POS_VEL_IGNORE == ids.POSITION_TARGET_VELOCITY_IGNORE
+    assert encode.ATT_ATTITUDE_IGNORE == mav.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+    assert encode.POS_VEL_IGNORE == ids.POSITION_TARGET_VELOCITY_IGNORE

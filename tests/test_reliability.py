@@ -949,7 +949,7 @@ def test_the_last_gate_refuses_out_of_envelope_setpoints_and_counts_them():
         PositionTarget,
         Reposition,
     )
-    from service.daemon.mavlink_io import MavlinkIO
+    from service.daemon.mavlink import MavlinkIO
     from service.daemon.vehicle import Envelope
 
     io = MavlinkIO(f"udpout:127.0.0.1:{free_port(socket.SOCK_DGRAM)}")  # never started

@@ -27,7 +27,7 @@ import pytest  # noqa: E402
 from loopback import wait_until  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from service.daemon.mavlink_io import MavlinkIO  # noqa: E402
+from service.daemon.mavlink import MavlinkIO  # noqa: E402
 from sim_bridge.runner import SimOptions, run_sim  # noqa: E402
 from wire.telemetry import cmd_key, encode_command  # noqa: E402
 from wire.tracks import encode_track, track_key  # noqa: E402

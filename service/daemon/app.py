@@ -24,7 +24,7 @@ from service.daemon import systemd_notify
 from service.daemon.config import DaemonConfig, config_to_dict, signing_key_bytes
 from service.daemon.control_loop import ControlLoop, unix_monotonic
 from service.daemon.limits import limits_summary
-from service.daemon.mavlink_io import MavlinkIO
+from service.daemon.mavlink import MavlinkIO
 from service.daemon.planner_worker import PlannerWorker
 from service.daemon.record import FlightRecord, dumps
 from service.daemon.telemetry import Telemetry
