@@ -32,7 +32,7 @@ from planner.setpoint import SetpointError, reference_at
 from planner.settings import PlannerSettings
 from planner.types import PlanResult, PlanStatus, TargetObservation
 from service.daemon.adapters import make_adapter
-from service.daemon.commands import Command, CommandError, SetMode, check_finite
+from service.daemon.commands import Command, CommandError, SetMode
 from service.daemon.engagement import Decision, EngagementMachine, Inputs, State
 from service.daemon.limits import (
     envelope_from,
@@ -508,8 +508,7 @@ class ControlLoop:
     # -- commands -------------------------------------------------------------------
     def _send(self, cmd: Command) -> bool:
         try:
-            check_finite(cmd)
-            self.mav.send(cmd)
+            self.mav.send(cmd)  # the edge's gate refuses what must not fly
         except CommandError as exc:
             self.stats.commands_refused += 1
             log.error("command refused: %s", exc)

@@ -10,8 +10,9 @@ reference is to the right of the aircraft; along-track error positive when the r
 is ahead.
 
 Safety rules held by ``Adapter.step`` for every strategy: a non-finite state, envelope
-or reference gives no command at all; every command passes ``check_finite``; bank,
-pitch and airspeed are clipped to the envelope.
+or reference gives no command at all, and a step with one non-finite command gives none;
+bank, pitch and airspeed are clipped to the envelope (the laws clip; the gate before the
+wire, service.daemon.command_gate, refuses what still leaves it).
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ import numpy as np
 
 from planner.setpoint import Setpoint, SetpointError
 from service.daemon.commands import (
-    AttitudeTarget,
     Command,
     CommandError,
     Reposition,
@@ -369,15 +369,13 @@ class Adapter:
         if window is not None:  # every height inside the altitude window, stop() included
             commands = [replace(c, up_m=window.clamp_up_m(c.up_m))
                         if getattr(c, "up_m", None) is not None else c for c in commands]
+        # one non-finite command means the law broke: none of the step's commands go
+        # (the gate before the wire would refuse that one alone)
         for cmd in commands:
             try:
                 check_finite(cmd)
             except CommandError:
                 return []
-            if envelope is not None and isinstance(cmd, AttitudeTarget):
-                bmax = math.radians(envelope.bank_max_deg)
-                if abs(cmd.roll_rad) > bmax + 1e-9:
-                    return []
         return commands
 
     # -- what subclasses implement ----------------------------------------------------
