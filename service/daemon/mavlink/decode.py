@@ -1,16 +1,6 @@
 """MAVLink frames from the autopilot -> what the daemon knows of it: a ``VehicleState``
-in the planner's frame, the flavour, the homes, the envelope parameters and the acks.
-Values that are not finite or not physically plausible are dropped. Not thread-safe:
-the link calls it under its lock.
-
-Frames: x east, y north, z up, metres about ``home`` (wire.geodesy). Position comes from
-GLOBAL_POSITION_INT (lat/lon, altitude AMSL), velocity from LOCAL_POSITION_NED when it is
-fresh (else GLOBAL_POSITION_INT vx/vy/vz, NED cm/s), both turned ENU. The home is fixed
-for the life of the object: the constructor's, or the first HOME_POSITION. Later
-HOME_POSITIONs only update ``autopilot_home``, which relative-altitude commands are
-measured from (ArduPilot and PX4 take GLOBAL_RELATIVE_ALT about their own home), and
-the autopilot's local NED origin (HOME_POSITION x/y/z is home in its local frame).
-"""
+in the planner's frame, the flavour, the homes, the envelope parameters and the acks;
+values that are not finite or not physically plausible are dropped."""
 
 from __future__ import annotations
 
@@ -89,12 +79,23 @@ def _finite(*values: float) -> bool:
 
 class Decoder:
     """The autopilot as its accepted frames describe it. ``decode`` takes one frame
-    (already filtered by type and sender) and returns False when it is rejected."""
+    (already filtered by type and sender) and returns False when it is rejected. Not
+    thread-safe: the link calls it under its lock.
 
-    def __init__(self, *, flavor: Flavor | None, home: Home | None, source_system: int,
-                 battery_capacity_j: float, stats: dict) -> None:
-        self.forced_flavor = flavor
-        self.flavor: str | None = flavor
+    Frames: x east, y north, z up, metres about ``home`` (wire.geodesy). Position comes
+    from GLOBAL_POSITION_INT (lat/lon, altitude AMSL), velocity from LOCAL_POSITION_NED
+    when it is fresh (else GLOBAL_POSITION_INT vx/vy/vz, NED cm/s), both turned ENU. The
+    home is fixed for the life of the object: the constructor's, or the first
+    HOME_POSITION. Later HOME_POSITIONs only update ``autopilot_home``, which
+    relative-altitude commands are measured from (ArduPilot and PX4 take
+    GLOBAL_RELATIVE_ALT about their own home), and the autopilot's local NED origin
+    (HOME_POSITION x/y/z is home in its local frame).
+    """
+
+    def __init__(self, *, forced_flavor: Flavor | None, home: Home | None,
+                 source_system: int, battery_capacity_j: float, stats: dict) -> None:
+        self.forced_flavor = forced_flavor
+        self.flavor: str | None = forced_flavor
         self.home = home
         self.autopilot_home: Home | None = None
         self.autopilot_home_local_ned = (0.0, 0.0, 0.0)

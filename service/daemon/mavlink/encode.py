@@ -1,36 +1,7 @@
 """Typed commands (service.daemon.commands) -> MAVLink frames, per autopilot flavour:
-one encoder per (command type, flavour) in ``ENCODERS``. Pure; a command the flavour
-cannot carry, or cannot carry yet (home or flavour unknown), is a CommandError.
-
-What each command becomes (sources: ArduPlane/GCS_MAVLink_Plane.cpp, PX4
-mavlink_receiver.cpp, the MAVLink common.xml):
-
-- Reposition: COMMAND_INT MAV_CMD_DO_REPOSITION, frame GLOBAL_RELATIVE_ALT_INT, x/y
-  lat/lon * 1e7, z metres above the autopilot's home; param1 -1 (default speed), param2 1
-  if change_mode (MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), param3 radius (ArduPlane: > 0
-  sets the loiter radius), param4 1 if counter-clockwise.
-- ChangeSpeed: ArduPlane COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED (param1 0 airspeed,
-  param2 m/s, param3 0); PX4 COMMAND_LONG MAV_CMD_DO_CHANGE_SPEED (param1 0 airspeed,
-  param2 m/s, param3 -1 throttle unchanged).
-- ChangeAltitude (ArduPlane): COMMAND_INT MAV_CMD_GUIDED_CHANGE_ALTITUDE, frame
-  MAV_FRAME_GLOBAL_RELATIVE_ALT (ArduPlane maps every global frame, _INT or not, through
-  mavlink_coordinate_frame_to_location_alt_frame; the non-_INT name is the one MAVLink
-  keeps), z relative to the autopilot's home, param3 the climb rate (0: as fast as it
-  can). ArduPlane denies z == 0 and z == -1.
-- ChangeHeading (ArduPlane): COMMAND_INT MAV_CMD_GUIDED_CHANGE_HEADING, param1 0 (course
-  over ground), param2 degrees in [0, 360), param3 the lateral acceleration limit.
-  ArduPlane uses max(param3, 0.05) as the limit (a bank of atan(a / g)), so accel 0 is
-  sent as g * tan(roll limit) (the autopilot's ROLL_LIMIT_DEG when read, else 50 m/s^2,
-  which the roll limit then clips).
-- AttitudeTarget: SET_ATTITUDE_TARGET with the quaternion of (roll, pitch, the current
-  yaw); the type_mask is documented at attitude_type_mask.
-- PositionTarget: SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_LOCAL_NED about the
-  autopilot's local origin (from HOME_POSITION x/y/z), accelerations and yaw ignored,
-  velocity per use_velocity.
-- GlobalAltitudeTarget: SET_POSITION_TARGET_GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT,
-  velocity / acceleration / yaw ignored; lat/lon filled (ArduPlane uses only alt).
-- SetMode: COMMAND_LONG MAV_CMD_DO_SET_MODE with wire.modes.set_mode_params.
-"""
+one encoder per (command type, flavour) in ``ENCODERS``, each documenting what its command
+becomes (sources: ArduPlane/GCS_MAVLink_Plane.cpp, PX4 mavlink_receiver.cpp, the MAVLink
+common.xml). Pure; what a flavour cannot carry (yet) is a CommandError."""
 
 from __future__ import annotations
 
@@ -184,6 +155,7 @@ def _attitude_frame(cmd: AttitudeTarget, flavor: str,
 
 # -- one encoder per (command type, flavour) --------------------------------------------
 def _set_mode(cmd: SetMode, ctx: Context) -> Frame:
+    """COMMAND_LONG MAV_CMD_DO_SET_MODE with wire.modes.set_mode_params."""
     try:
         p1, p2, p3 = set_mode_params(ctx.flavor, cmd.mode)
     except ValueError as exc:
@@ -192,6 +164,10 @@ def _set_mode(cmd: SetMode, ctx: Context) -> Frame:
 
 
 def _reposition(cmd: Reposition, ctx: Context) -> Frame:
+    """COMMAND_INT MAV_CMD_DO_REPOSITION, frame GLOBAL_RELATIVE_ALT_INT, x/y lat/lon * 1e7,
+    z metres above the autopilot's home; param1 -1 (default speed), param2 1 if
+    change_mode (MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), param3 radius (ArduPlane: > 0 sets
+    the loiter radius), param4 1 if counter-clockwise."""
     home = _need_home(ctx)
     if cmd.radius_m < 0:
         raise CommandError(f"Reposition.radius_m must be >= 0, got {cmd.radius_m}")
@@ -203,16 +179,25 @@ def _reposition(cmd: Reposition, ctx: Context) -> Frame:
 
 
 def _guided_change_speed(cmd: ChangeSpeed, ctx: Context) -> Frame:
+    """ArduPlane: COMMAND_INT MAV_CMD_GUIDED_CHANGE_SPEED (param1 0 airspeed, param2 m/s,
+    param3 0)."""
     return CommandInt(mav.MAV_CMD_GUIDED_CHANGE_SPEED, mav.MAV_FRAME_GLOBAL,
                       float(mav.SPEED_TYPE_AIRSPEED), _airspeed_in_range(cmd), 0.0, 0.0, 0, 0, 0.0)
 
 
 def _do_change_speed(cmd: ChangeSpeed, ctx: Context) -> Frame:
+    """PX4: COMMAND_LONG MAV_CMD_DO_CHANGE_SPEED (param1 0 airspeed, param2 m/s, param3 -1
+    throttle unchanged)."""
     return CommandLong(mav.MAV_CMD_DO_CHANGE_SPEED,
                        (float(mav.SPEED_TYPE_AIRSPEED), _airspeed_in_range(cmd), -1.0))
 
 
 def _guided_change_altitude(cmd: ChangeAltitude, ctx: Context) -> Frame:
+    """ArduPlane: COMMAND_INT MAV_CMD_GUIDED_CHANGE_ALTITUDE, frame
+    MAV_FRAME_GLOBAL_RELATIVE_ALT (ArduPlane maps every global frame, _INT or not, through
+    mavlink_coordinate_frame_to_location_alt_frame; the non-_INT name is the one MAVLink
+    keeps), z relative to the autopilot's home, param3 the climb rate (0: as fast as it
+    can). ArduPlane denies z == 0 and z == -1."""
     home = _need_home(ctx)
     return CommandInt(mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                       0.0, 0.0, abs(cmd.rate_m_s), 0.0, 0, 0,
@@ -220,6 +205,11 @@ def _guided_change_altitude(cmd: ChangeAltitude, ctx: Context) -> Frame:
 
 
 def _guided_change_heading(cmd: ChangeHeading, ctx: Context) -> Frame:
+    """ArduPlane: COMMAND_INT MAV_CMD_GUIDED_CHANGE_HEADING, param1 0 (course over ground),
+    param2 degrees in [0, 360), param3 the lateral acceleration limit. ArduPlane uses
+    max(param3, 0.05) as the limit (a bank of atan(a / g)), so accel 0 is sent as
+    g * tan(roll limit) (the autopilot's ROLL_LIMIT_DEG when read, else 50 m/s^2, which
+    the roll limit then clips)."""
     course = cmd.course_deg % 360.0
     accel = cmd.accel_limit_m_s2
     if accel < 0:
@@ -233,12 +223,16 @@ def _guided_change_heading(cmd: ChangeHeading, ctx: Context) -> Frame:
 
 
 def _attitude_ardupilot(cmd: AttitudeTarget, ctx: Context) -> Frame:
+    """SET_ATTITUDE_TARGET with the quaternion of (roll, pitch, the current yaw); the
+    type_mask is documented at attitude_type_mask."""
     _check_attitude(cmd)
     # ArduPlane with the 198/196 masks ignores the quaternion's yaw
     return _attitude_frame(cmd, "ardupilot", ctx.attitude_rad or (0.0, 0.0, 0.0))
 
 
 def _attitude_px4(cmd: AttitudeTarget, ctx: Context) -> Frame:
+    """As _attitude_ardupilot; PX4 flies the quaternion's yaw, so the attitude must be
+    known."""
     _check_attitude(cmd)
     if ctx.attitude_rad is None:
         raise CommandError("attitude not known yet: PX4 would fly the quaternion's yaw")
@@ -246,6 +240,9 @@ def _attitude_px4(cmd: AttitudeTarget, ctx: Context) -> Frame:
 
 
 def _local_position(cmd: PositionTarget, ctx: Context) -> Frame:
+    """SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_LOCAL_NED about the autopilot's local
+    origin (from HOME_POSITION x/y/z), accelerations and yaw ignored, velocity per
+    use_velocity."""
     home = _need_home(ctx)
     # our frame -> autopilot local ENU: subtract where its local origin lies in ours
     if ctx.autopilot_home is not None:
@@ -264,6 +261,8 @@ def _local_position(cmd: PositionTarget, ctx: Context) -> Frame:
 
 
 def _global_altitude(cmd: GlobalAltitudeTarget, ctx: Context) -> Frame:
+    """SET_POSITION_TARGET_GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT, velocity / acceleration /
+    yaw ignored; lat/lon filled (ArduPlane uses only alt)."""
     home = _need_home(ctx)
     x, y = _geo_int(home, cmd.east_m, cmd.north_m)
     mask = POS_VEL_IGNORE | POS_ACC_IGNORE | POS_YAW_IGNORE

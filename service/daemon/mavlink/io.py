@@ -96,6 +96,7 @@ class MavlinkIO:
         self.battery_capacity_j = (math.nan if battery_capacity_j is None
                                    else float(battery_capacity_j))
         self.clock = clock
+        # one dict, counted into by the link, the decoder and send()
         self._stats: dict = {
             "received": 0, "bad_data": 0, "ignored": 0, "other_system": 0, "rejected": 0,
             "errors": 0, "reconnects": 0, "link_ups": 0, "link_losses": 0, "reopens": 0,
@@ -105,7 +106,7 @@ class MavlinkIO:
             "refused_envelope": 0, "refused_reasons": {},
             "commands": {}, "ignored_types": {}}
         self._decoder = Decoder(
-            flavor=None if flavor == "auto" else Flavor.parse(flavor), home=home,
+            forced_flavor=None if flavor == "auto" else Flavor.parse(flavor), home=home,
             source_system=source_system, battery_capacity_j=self.battery_capacity_j,
             stats=self._stats)
         self._link = Link(
@@ -185,6 +186,8 @@ class MavlinkIO:
             return [n for n in ENVELOPE_PARAMS[flavor] if n not in params]
 
     def last_ack(self, command_id: int) -> Ack | None:
+        """The latest COMMAND_ACK for ``command_id``: commands are fire-and-forget, acks
+        are matched by command id (and counted in ``stats()['acks']``)."""
         with self._lock:
             return self._decoder.acks.get(int(command_id))
 

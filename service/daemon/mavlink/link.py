@@ -1,22 +1,6 @@
 """The link to one autopilot: the pymavlink connection and its reopening, the reader and
 the 1 Hz heartbeat threads, link supervision, and the stream / parameter / home requests
-that every new link session starts with.
-
-Connection strings as MAVProxy spells them: ``udpin:HOST:PORT``, ``udpout:HOST:PORT``,
-``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, a serial device path, optionally ``DEVICE,BAUD``;
-MAVLink 2, dialect ardupilotmega, robust parsing. One lock guards the connection (reads
-and writes) and the decoder, and is never held while waiting for data.
-
-Supervision: the link comes up on the autopilot's first HEARTBEAT and counts as lost
-after ``link_timeout_s`` without any accepted frame from the autopilot, or after
-HEARTBEAT_TIMEOUT_FACTOR x ``link_timeout_s`` without a HEARTBEAT (the mode is then
-unknown). The parser resynchronises inside a rejected frame (wire.mavlink2's
-``RescanningMAVLink``). Both matter on a noisy radio: with the simulator's
-``mavlink-corrupt`` fault (10 % of frames flipped, random bytes at 20 Hz) pymavlink's own
-parser lost 30 % of the heartbeats and the rescanning one 9 %, so a heartbeat-only 3 s
-timeout dropped a link whose position, attitude and airspeed streams were still
-arriving (a 1-minute soak, seed 12).
-"""
+that every new link session starts with."""
 
 from __future__ import annotations
 
@@ -56,7 +40,12 @@ class MavlinkIOError(RuntimeError):
 
 class Link:
     """One connection to ``target_system``/``target_component``, kept alive; what it
-    receives goes through ``decoder``. The ids and settings are checked by MavlinkIO."""
+    receives goes through ``decoder``. The ids and settings are checked by MavlinkIO.
+
+    MAVLink 2, dialect ardupilotmega, robust parsing; the device as MAVProxy spells it
+    (see io.split_url). One lock (``lock``) guards the connection (reads and writes) and
+    the decoder, and is never held while waiting for data.
+    """
 
     def __init__(self, url: str, device: str, baud: int, *, source_system: int,
                  source_component: int, target_system: int, target_component: int,
@@ -132,7 +121,16 @@ class Link:
             self._healthy_t = self.clock()
 
     def alive(self, now: float) -> bool:
-        """Up, and neither silent for link_timeout_s nor without a recent HEARTBEAT."""
+        """Up since the autopilot's first HEARTBEAT, and neither ``link_timeout_s`` without
+        any accepted frame nor HEARTBEAT_TIMEOUT_FACTOR x ``link_timeout_s`` without a
+        HEARTBEAT (the mode is then unknown).
+
+        Telemetry keeps the link alive because a noisy radio loses heartbeats: with the
+        simulator's ``mavlink-corrupt`` fault (10 % of frames flipped, random bytes at
+        20 Hz) pymavlink's own parser lost 30 % of the heartbeats and wire.mavlink2's
+        rescanning one 9 %, so a heartbeat-only 3 s timeout dropped a link whose position,
+        attitude and airspeed streams were still arriving (a 1-minute soak, seed 12).
+        """
         return (self._link_up and self._last_hb is not None and self._last_rx is not None
                 and now - self._last_rx < self.link_timeout_s
                 and now - self._last_hb < HEARTBEAT_TIMEOUT_FACTOR * self.link_timeout_s)
