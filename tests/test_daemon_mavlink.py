@@ -164,7 +164,8 @@ def test_link_flavor_home_params_and_state(flavor):
         assert io.home.as_tuple() == pytest.approx(DEFAULT_HOME.as_tuple(), abs=1e-6)
         # streams requested at our rates: the sim's own intervals changed
         assert wait_for(io, lambda: sim.endpoint.intervals["ATTITUDE"] == pytest.approx(0.1))
-        assert sim.endpoint.intervals["HOME_POSITION"] == pytest.approx(5.0)
+        assert wait_for(io, lambda: sim.endpoint.intervals["HOME_POSITION"]
+                        == pytest.approx(5.0))
         assert io.stats()["acks"]["MAV_CMD_SET_MESSAGE_INTERVAL"]["ACCEPTED"] >= 8
         # envelope parameters: every one the sim implements is read and decoded
         implemented = [n for n in ENVELOPE_PARAMS[flavor] if n in sim.autopilot.params]

@@ -18,6 +18,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -145,12 +146,20 @@ def test_the_signing_key_is_never_logged_or_recorded(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "service.cli", "run", "--config", str(cfg),
                              "--record", str(tmp_path / "rec")], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, cwd=ROOT)
-    try:
-        time.sleep(5.0)
+    lines: list[bytes] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, b"")),
+                              daemon=True)
+    reader.start()
+    try:  # a loaded machine starts the daemon in 3-6 s: wait for it, then 2 s of running
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end and not any(b"shadowwing running" in ln for ln in lines):
+            time.sleep(0.1)
+        time.sleep(2.0)
     finally:
         proc.terminate()
-        out, _ = proc.communicate(timeout=20)
-    text = out.decode(errors="replace")
+        proc.wait(timeout=20)
+        reader.join(timeout=5)
+    text = b"".join(lines).decode(errors="replace")
     assert "shadowwing running" in text, text[-2000:]
     written = text + (tmp_path / "rec" / "record.jsonl").read_text()
     written += (tmp_path / "rec" / "daemon_summary.json").read_text()
