@@ -306,8 +306,13 @@ def main(argv: list[str] | None = None) -> int:
 
         return app.main(cfg, record_dir=args.record, log_json=args.log_json)
     if args.command == "dashboard":
-        from service.dashboard import gateway
+        from service.extras import MissingExtra
 
+        try:
+            from service.dashboard import gateway
+        except MissingExtra as exc:
+            print(f"shadowwing dashboard: {exc}", file=sys.stderr)
+            return 2
         return gateway.main(args)
     if args.command == "export":
         from service import export

@@ -41,7 +41,7 @@ from planner.settings import file_key
 from planner.summary import summarize
 from planner.types import MissionLog
 from service.daemon.record import read_record
-from service.outputs import write_json
+from service.outputs import plots_or_warning, save_figures, write_json
 from service.scenario_files import ScenarioError, load_scenario
 from sim_bridge.airframes import airframe as sim_airframe
 from wire.geodesy import DEFAULT_HOME
@@ -560,10 +560,8 @@ def main(args: argparse.Namespace) -> int:
     summary["problems"] = problems
     summary["ok"] = not problems
     write_json(out / "summary.json", summary)
-    if log is not None and not args.no_plots:
-        from planner import plots
-        from service.outputs import save_figures
-
+    plots = None if log is None or args.no_plots else plots_or_warning()
+    if plots is not None:
         save_figures(out, {
             "trajectory_3d": plots.trajectory_3d({f"monitor ({flavor})": log},
                                                  title=f"demo ({flavor}): flown 3-D trajectory"),

@@ -1,12 +1,14 @@
 """The I/O edge of ``shadowwing plan`` and ``shadowwing experiments``: load the scenario,
-run the pure computation (planner.mission / planner.experiments), write the files.
+run the computation (planner.mission / service.research.experiments), write the files.
 
 ``plan`` writes into ``--out DIR``:
   trajectory.csv   one row per slot plus the end state (planner.summary.TRAJECTORY_COLUMNS)
   trajectory.meta.json   its sidecar: schema_version, columns and their units
   summary.json     planner.summary.summarize() plus the run's inputs (with schema_version)
-  trajectory_3d.png, relative_2d.png, battery.png, per_slot.png   (unless --no-plots)
-``experiments`` writes its figures, ``results.json`` and ``report.md`` into ``--out DIR``.
+  trajectory_3d.png, relative_2d.png, battery.png, per_slot.png   (unless --no-plots;
+  without matplotlib the rest is written and a warning names the extra to install)
+``experiments`` writes its figures, ``results.json`` and ``report.md`` into ``--out DIR``
+(it needs matplotlib: without it, exit 2 before any mission flies).
 
 Exit codes: 0 success, 2 bad input (unknown scenario, bad TOML, bad option values).
 The versioning rule of these files is in docs/formats.md.
@@ -34,6 +36,7 @@ from planner.summary import (
     summarize,
     trajectory_rows,
 )
+from service.extras import MissingExtra
 from service.scenario_files import ScenarioError, load_scenario
 
 EXIT_OK = 0
@@ -89,7 +92,11 @@ def _progress_bar(quiet: bool, total: int, desc: str) -> tuple[Callable[[int, in
                                                                Callable[[], None]]:
     if quiet:
         return None, lambda: None
-    from tqdm import tqdm
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        print(f"shadowwing: no progress bar: {MissingExtra.of('tqdm', 'plots')}", file=sys.stderr)
+        return None, lambda: None
 
     bar = tqdm(total=total, desc=desc, unit="slot", file=sys.stderr, leave=False)
 
@@ -190,9 +197,8 @@ def run_plan(args: argparse.Namespace) -> int:
     write_trajectory_csv(out / "trajectory.csv", trajectory_rows(log))
     write_trajectory_meta(out / "trajectory.meta.json")
     write_json(out / "summary.json", record)
-    if not args.no_plots:
-        from planner import plots
-
+    plots = None if args.no_plots else plots_or_warning()
+    if plots is not None:
         p = scored.planner
         battery = scored.vehicle.battery
         figures = {
@@ -210,9 +216,22 @@ def run_plan(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def plots_or_warning() -> Any:
+    """service.research.plots, or None with a one-line warning naming the extra."""
+    try:
+        from service.research import plots
+    except MissingExtra as exc:
+        print(f"shadowwing: plots skipped: {exc}", file=sys.stderr)
+        return None
+    return plots
+
+
 def run_experiments(args: argparse.Namespace) -> int:
     """``shadowwing experiments``: reproduce Section V; writes figures, results, report."""
-    from planner import experiments
+    try:
+        from service.research import experiments
+    except MissingExtra as exc:
+        return _error(str(exc))
 
     out = Path(args.out)
     try:

@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 from test_experiments import TINY
 
-from planner import experiments as ex
 from service import cli
+from service.research import experiments as ex
 
 SCRIPT = Path(sys.executable).with_name("shadowwing")
 

@@ -210,8 +210,9 @@ def test_reused_solver_time_limit_does_not_erode_over_a_long_flight(scenario, in
 
 
 def test_solver_soak_report_counts_every_slot():
-    """service/solver_soak.py (the long-flight measurement of docs/reliability.md), short."""
-    from service.solver_soak import solver_soak
+    """service/research/solver_soak.py (the long-flight measurement of docs/reliability.md),
+    short."""
+    from service.research.solver_soak import solver_soak
 
     r = solver_soak("demo", 12, guard=True, window=5)
     assert [w["slots"] for w in r["windows"]] == [5, 10, 12]

@@ -47,7 +47,7 @@ from planner.slotscore import band_margin_m
 from planner.subproblem_data import Linearisation
 from planner.targets import TargetSpec, TargetTrajectory
 from planner.types import TargetForecast
-from service.manoeuvre_report import band_figures
+from service.research.manoeuvre_report import band_figures
 from service.scenario_files import builtin_names, load_scenario
 
 MANOEUVRES = ("manoeuvre-corners", "manoeuvre-stop-go", "manoeuvre-reverse")
@@ -436,7 +436,7 @@ def test_contingency_planner_steps_late_and_resets() -> None:
 def test_seed_spread_verdict_needs_every_seed(monkeypatch) -> None:
     """The bar's verdict of ``--seeds`` is computed from the per-seed rows: one seed
     under 98 % in band, or one beyond 1.2 d_max, and it is "not met"."""
-    from service import manoeuvre_report as report
+    from service.research import manoeuvre_report as report
 
     def rows_of(values):
         it = iter(values)
@@ -460,7 +460,7 @@ def test_seed_spread_verdict_needs_every_seed(monkeypatch) -> None:
 def test_seed_spread_counts_failed_slots_and_overrides_the_iterations(monkeypatch) -> None:
     """``--seeds --sca-max-iter N`` flies the built-in with N SCA iterations per slot, and
     each seed's failed or fallback slots are counted from its mission's rows."""
-    from service import manoeuvre_report as report
+    from service.research import manoeuvre_report as report
 
     flown = []
 
@@ -480,7 +480,7 @@ def test_seed_spread_counts_failed_slots_and_overrides_the_iterations(monkeypatc
 
 def test_seed_spread_refuses_a_gentle_scenario() -> None:
     """``--seeds`` with ``--only`` a gentle built-in would print an empty table: refused."""
-    from service import manoeuvre_report as report
+    from service.research import manoeuvre_report as report
 
     with pytest.raises(SystemExit) as exc:
         report.main(["--seeds", "2", "--only", "paper-linear"])

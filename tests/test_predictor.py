@@ -334,9 +334,9 @@ def test_a_lone_bad_fix_or_scattered_ones_do_not_reset():
 
 
 def test_the_confirmed_gate_learns_of_the_built_in_manoeuvres_sooner():
-    """service/forecast_delay.py's measurement on the reversal: the confirmed gate's worst
+    """service/research/forecast_delay.py's measurement on the reversal: the confirmed gate's worst
     lead-1 error is well below max_outliers alone and above the trust-every-fix gate."""
-    from service.forecast_delay import measure
+    from service.research.forecast_delay import measure
 
     alone = measure("manoeuvre-reverse", 5, 0)
     confirmed = measure("manoeuvre-reverse", 5, 2)
@@ -347,12 +347,12 @@ def test_the_confirmed_gate_learns_of_the_built_in_manoeuvres_sooner():
 
 
 def test_the_set_off_delay_the_branches_assume_is_the_forecasts_measured_one():
-    """service/forecast_delay.py's velocity delays on stop-and-go: every stop and set-off
+    """service/research/forecast_delay.py's velocity delays on stop-and-go: every stop and set-off
     of the path is found and followed within two seconds, and the delay the contingency
     branches assume for a set-off from a hover (shared slots plus the head start) lies
     inside the measured span."""
     from planner.contingency import DETECTION_DELAY_S, HOVER_SET_OFF_LEAD_S
-    from service.forecast_delay import velocity_delays
+    from service.research.forecast_delay import velocity_delays
 
     found = velocity_delays("manoeuvre-stop-go", 0)
     kinds = [m["kind"] for m in found]

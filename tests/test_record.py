@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from planner import plots
 from service.daemon.record import FlightRecord, read_record, record_to_mission_log
+from service.research import plots
 
 
 def _fly(directory, slots: int = 20):

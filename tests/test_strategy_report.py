@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from service.strategy_report import choose, load_runs, table
+from service.research.strategy_report import choose, load_runs, table
 
 
 def _run(root: Path, name: str, in_band: float, p95: float, ok: bool = True) -> None:

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from planner import plots
 from planner.mission import advance, run_mission
 from planner.power import battery_trace_j, propulsion_power_w, solar_power_w
 from planner.sca import rollout
@@ -27,6 +26,7 @@ from planner.summary import (
 from planner.targets import TargetTrajectory
 from planner.types import MissionLog, Plan, PlanResult, PlanStatus
 from service.outputs import write_json, write_trajectory_csv
+from service.research import plots
 
 SLOTS = 60
 DT = 0.2
@@ -283,7 +283,7 @@ def test_rotary_wing_power_is_the_rotary_model(scenario):
     assert summary["violations"]["pitch"] is None
 
 
-# --- planner.plots: figures without pyplot and without touching files -------------------
+# --- service.research.plots: figures without pyplot and without touching files ---------
 
 def _png_bytes(fig: Figure) -> int:
     buf = io.BytesIO()

@@ -33,10 +33,14 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from aiohttp import web
-
 from service.dashboard.state import DashboardSettings, FleetState
+from service.extras import MissingExtra
 from wire.telemetry import KEY_ROOT, config_key
+
+try:
+    from aiohttp import web
+except ImportError as exc:  # a flight computer's install goes without the dashboard
+    raise MissingExtra.of("aiohttp", "dashboard") from exc
 
 log = logging.getLogger("shadowwing.dashboard")
 

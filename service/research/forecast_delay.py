@@ -1,13 +1,13 @@
 """How late the forecast learns of a manoeuvre: the IMM's outlier gate on the built-ins.
 
-    python -m service.forecast_delay [--json FILE]
+    python -m service.research.forecast_delay [--json FILE]
 
 For each manoeuvre-* built-in the scenario's own forecaster (its kind and measurement
 noise, seed 0, one measurement per slot of the true target) forecasts every slot of the
 mission; the error of the forecast at leads of 1, 5 and 10 slots is measured against the
 true path. Three gate settings: ``max_outliers = 5`` alone (the filter restarts at the
 fifth consecutive outlier), the same with ``confirm_outliers = 2`` (restart at the second
-outlier already when both grow the same way: the default since 2026-12-16), and
+outlier already when both grow the same way: the default), and
 ``max_outliers = 1`` (restart at the first, which trusts a lone bad fix the same way).
 Then, with the default gate, how late the forecast's velocity follows each manoeuvre:
 from the slot where the true velocity jumps (a turn, a stop or a set-off from a hover)

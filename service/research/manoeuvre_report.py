@@ -1,7 +1,7 @@
 """The manoeuvring-target table of docs/manoeuvres.md: planner-only missions (the exact
 model, the true target) for each scenario, forecast and robust band, one at a time.
 
-    nice -n 19 python -m service.manoeuvre_report [--quick] [--only NAME]
+    nice -n 19 python -m service.research.manoeuvre_report [--quick] [--only NAME]
         [--time-budget S] [--seeds N] [--json FILE]
 
 Columns: scenario, forecast kind, robust band, in-band share of the slots (3-D distance
@@ -95,7 +95,7 @@ def _budget(scenario: Scenario, budget_s: float | None) -> Scenario:
     return dataclasses.replace(scenario, planner=planner)
 
 
-# the trail band as measured on 2026-12-15 (its lead); contingency uses the file's
+# the trail band's lead as measured for docs/manoeuvres.md; contingency uses the file's
 TRAIL_LEAD_S = 3.0
 # the branch length contingency flies on a gentle scenario (the paper-* files keep 3 s)
 GENTLE_CONTINGENCY_LEAD_S = 5.0
@@ -135,7 +135,7 @@ def markdown(row: dict[str, object]) -> str:
             f"{row['latency_p95_ms']:.0f} | {row['fallbacks']} |")
 
 
-# the bar of issue 14 (docs/manoeuvres.md): in band in this share of the slots, and
+# the manoeuvre bar (docs/manoeuvres.md): in band in this share of the slots, and
 # never further than this many d_max from the true target
 BAR_IN_BAND = 0.98
 BAR_WORST_OVER_D_MAX = 1.2

@@ -8,12 +8,17 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from planner.scenarios import Scenario
 from planner.summary import per_slot
 from planner.types import MissionLog
+from service.extras import MissingExtra
+
+try:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+except ImportError as exc:  # a flight computer's install goes without matplotlib
+    raise MissingExtra.of("matplotlib", "plots") from exc
 
 J_PER_WH = 3600.0
 

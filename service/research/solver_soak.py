@@ -7,7 +7,8 @@ time Clarabel adds to its own solve time beyond the wall time of the call (the l
 planner/fastsolve.py guards against), the solver rebuilds and the plan statuses. With
 ``--no-guard`` the direct path uses Clarabel's accounting as it is.
 
-    python -m service.solver_soak --slots 1800 [--scenario demo] [--no-guard] [--json F]
+    python -m service.research.solver_soak --slots 1800 [--scenario demo] [--no-guard]
+        [--json F]
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ def solver_soak(scenario_name: str, slots: int, guard: bool, window: int) -> dic
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m service.solver_soak",
+    parser = argparse.ArgumentParser(prog="python -m service.research.solver_soak",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="demo")
     parser.add_argument("--slots", type=int, default=1800)

@@ -1,7 +1,7 @@
 """The adapter-strategy comparison: the same demo flight flown with each command
 strategy, one ``shadowwing demo --out ROOT/<flavor>_<strategy>`` per run, tabulated.
 
-    python -m service.strategy_report ROOT [ROOT ...]
+    python -m service.research.strategy_report ROOT [ROOT ...]
 
 prints, per ROOT (one scenario each), a Markdown table (in-band share on the true
 target, 3-D distance median / p95 / max, deadline misses, setpoints), and the strategy
@@ -70,7 +70,8 @@ def table(runs: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if not args:
-        print("usage: python -m service.strategy_report ROOT [ROOT ...]", file=sys.stderr)
+        print("usage: python -m service.research.strategy_report ROOT [ROOT ...]",
+              file=sys.stderr)
         return 2
     all_runs = []
     for root in args:
