@@ -1,0 +1,134 @@
+"""How late the forecast learns of a manoeuvre: the IMM's outlier gate on the built-ins.
+
+    python -m service.research.forecast_delay [--json FILE]
+
+For each manoeuvre-* built-in the scenario's own forecaster (its kind and measurement
+noise, seed 0, one measurement per slot of the true target) forecasts every slot of the
+mission; the error of the forecast at leads of 1, 5 and 10 slots is measured against the
+true path. Three gate settings: ``max_outliers = 5`` alone (the filter restarts at the
+fifth consecutive outlier), the same with ``confirm_outliers = 2`` (restart at the second
+outlier already when both grow the same way: the default), and
+``max_outliers = 1`` (restart at the first, which trusts a lone bad fix the same way).
+Then, with the default gate, how late the forecast's velocity follows each manoeuvre:
+from the slot where the true velocity jumps (a turn, a stop or a set-off from a hover)
+to the first slot where the forecast's first-step velocity is within VELOCITY_TOL_M_S
+of the true one, over forecast seeds 0-2 (the contingency branches' detection delay,
+planner/contingency.py, is chosen from this table).
+Forecaster only: no planner, a few seconds in all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import numpy as np
+
+from planner.predictor import FilterTuning, TargetForecaster
+from planner.targets import TargetTrajectory
+from service.scenario_files import load_scenario
+
+SCENARIOS = ("manoeuvre-corners", "manoeuvre-reverse", "manoeuvre-stop-go")
+GATES = (("5 alone", 5, 0), ("5, confirm 2 (default)", 5, 2), ("1", 1, 0))
+LEADS = (1, 5, 10)
+ERROR_M = 2.0  # a lead-1 error above this counts as a slot the forecast got wrong
+VELOCITY_TOL_M_S = 2.0  # the forecast "knows" a manoeuvre once its velocity is this close
+JUMP_M_S = 3.0  # a true velocity change of more than this within one slot is a manoeuvre
+HOVER_M_S = 1.0  # below this the target hovers (planner/contingency.py HOVER_SPEED_M_S)
+DELAY_SEEDS = (0, 1, 2)
+
+
+def measure(name: str, max_outliers: int, confirm: int, seed: int = 0) -> dict:
+    sc = load_scenario(name)
+    dt, slots = sc.planner.slot_s, sc.slots
+    trajectory = TargetTrajectory(sc.target, sc.duration_s + 60.0)
+    fc = TargetForecaster(sc.forecast, trajectory, seed,
+                          FilterTuning(max_outliers=max_outliers, confirm_outliers=confirm))
+    worst = {lead: 0.0 for lead in LEADS}
+    wrong = 0
+    for k in range(slots):
+        t = k * dt
+        f = fc.forecast(t, dt, max(LEADS))
+        truth = np.asarray(trajectory.position_m(t + dt * np.arange(1, max(LEADS) + 1)))
+        err = np.linalg.norm(f.position_m - truth.reshape(-1, 3), axis=1)
+        for lead in LEADS:
+            worst[lead] = max(worst[lead], float(err[lead - 1]))
+        wrong += int(err[0] > ERROR_M)
+    return {"scenario": name, "max_outliers": max_outliers, "confirm_outliers": confirm,
+            "slots": slots, "slots_lead1_over_2m": wrong,
+            "worst_m": {str(lead): round(worst[lead], 1) for lead in LEADS}}
+
+
+def velocity_delays(name: str, seed: int) -> list[dict]:
+    """Each manoeuvre of the built-in's target path (kind, time) and the delay until the
+    forecast's velocity is within VELOCITY_TOL_M_S of the truth (None: not within 6 s)."""
+    sc = load_scenario(name)
+    dt, slots = sc.planner.slot_s, sc.slots
+    trajectory = TargetTrajectory(sc.target, sc.duration_s + 60.0)
+    fc = TargetForecaster(sc.forecast, trajectory, seed,
+                          FilterTuning(max_outliers=sc.forecast.max_outliers,
+                                       confirm_outliers=sc.forecast.confirm_outliers))
+    t = dt * np.arange(slots)
+    h = 5e-4  # the velocity just after each slot's start (a difference over [t, t + 2h]):
+    # a centred one averages the two sides of a corner and misnames stops and reversals
+    v_true = np.asarray(trajectory.velocity_m_s(t + h, dt=h))[:, :2]
+    v_fc = np.empty_like(v_true)
+    for k, tk in enumerate(t):
+        b = fc.forecast(float(tk), dt, 2).position_m
+        v_fc[k] = (b[1, :2] - b[0, :2]) / dt
+    out = []
+    jump = np.r_[False, np.linalg.norm(np.diff(v_true, axis=0), axis=1) > JUMP_M_S]
+    for k in range(1, slots):
+        if not jump[k] or jump[k - 1]:  # a manoeuvre spread over two slots counts once
+            continue
+        kind = ("set-off" if np.linalg.norm(v_true[k - 1]) < HOVER_M_S else
+                "stop" if np.linalg.norm(v_true[k]) < HOVER_M_S else "turn")
+        known = next((j for j in range(k, min(k + int(6.0 / dt), slots))
+                      if np.linalg.norm(v_fc[j] - v_true[j]) < VELOCITY_TOL_M_S), None)
+        out.append({"kind": kind, "t_s": round(float(t[k]), 1),
+                    "delay_s": None if known is None else round((known - k) * dt, 1)})
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--json", help="also write the rows to this file")
+    args = parser.parse_args(argv)
+    rows = []
+    print("| built-in | gate (max_outliers) | slots with lead-1 error > 2 m | "
+          "worst error at lead 1 / 5 / 10 slots |")
+    print("| --- | --- | --- | --- |")
+    for name in SCENARIOS:
+        for label, n, confirm in GATES:
+            r = measure(name, n, confirm)
+            rows.append(r)
+            w = r["worst_m"]
+            print(f"| {name.removeprefix('manoeuvre-')} | {label} | "
+                  f"{r['slots_lead1_over_2m']} of {r['slots']} | "
+                  f"{w['1']} / {w['5']} / {w['10']} m |")
+    print()
+    print(f"| built-in | manoeuvre | manoeuvres (seeds {DELAY_SEEDS[0]}-{DELAY_SEEDS[-1]}) | "
+          f"delay until the forecast velocity is within {VELOCITY_TOL_M_S:g} m/s, s |")
+    print("| --- | --- | --- | --- |")
+    delays = []
+    for name in SCENARIOS:
+        found = [m for seed in DELAY_SEEDS for m in velocity_delays(name, seed)]
+        delays.append({"scenario": name, "manoeuvres": found})
+        for kind in ("turn", "stop", "set-off"):
+            d = [m["delay_s"] for m in found if m["kind"] == kind]
+            if not d:
+                continue
+            known = [x for x in d if x is not None]
+            span = f"{min(known)}-{max(known)}" if known else "-"
+            late = len(d) - len(known)
+            print(f"| {name.removeprefix('manoeuvre-')} | {kind} | {len(d)} | {span}"
+                  + (f" ({late} not within 6 s)" if late else "") + " |")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump({"gates": rows, "delays": delays}, fh, indent=1)
+    return 0 if all(math.isfinite(v) for r in rows for v in r["worst_m"].values()) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
