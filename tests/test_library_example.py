@@ -61,3 +61,10 @@ def test_the_library_example_plans_a_slot_inside_the_band(capsys):
     assert result.slack_dist_m == pytest.approx(0.0, abs=1e-6)
     assert settings.d_min_m - 1e-3 <= dist_m.min() and dist_m.max() <= settings.d_max_m + 1e-3
     assert np.all(result.plan.position_m[:, 2] >= settings.z_min_m - 1e-3)
+
+
+def test_the_readme_shows_the_example_as_it_runs():
+    readme = (EXAMPLE.parents[1] / "README.md").read_text(encoding="utf-8")
+    code = EXAMPLE.read_text(encoding="utf-8")
+    body = code[code.index("import numpy"):].strip()
+    assert f"```python\n{body}\n```" in readme
