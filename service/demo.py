@@ -13,12 +13,14 @@ simulator writes its true plant and target state (``truth.csv``), the daemon wri
 its flight record (``record/record.jsonl``: state per slot, every command sent), and
 ``analyse`` joins them on Unix time. Exit status: 0 if the system behaved; 1 if a
 process crashed, a NaN or out-of-envelope setpoint was sent, or the daemon never
-engaged; 2 for bad arguments.
+engaged; 2 for bad arguments; 128 + N after signal N (SIGTERM, SIGINT: every child is
+stopped and the summary of what was flown so far says ``"interrupted": true``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import enum
 import json
@@ -198,9 +200,81 @@ class Hub:
             self.session.close()
 
 
+class Interrupted(Exception):
+    """SIGTERM or SIGINT to the demo, raised in its main thread to end the flight."""
+
+
+class _Signals:
+    """SIGTERM / SIGINT handlers for the flight. While armed, the first signal raises
+    Interrupted (out of the wait loop); once disarmed (the stop is running) a signal is
+    only noted, so that the children are stopped and the summary written all the same."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.armed = False
+        self._previous: dict[int, Any] = {}
+
+    def install(self) -> None:
+        try:
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._previous[sig] = signal.signal(sig, self._on_signal)
+        except ValueError:  # not the main thread (the demo run from a library): no handlers
+            pass
+        self.armed = True
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        first = self.signum is None
+        if first:
+            self.signum = signum
+        if first and self.armed:
+            self.armed = False
+            raise Interrupted(signal.Signals(signum).name)
+
+    @contextlib.contextmanager
+    def held(self):
+        """No Interrupted raised inside (a Popen half done would leave its child
+        unrecorded); a signal that came meanwhile raises it on the way out."""
+        armed, self.armed = self.armed, False
+        try:
+            yield
+        finally:
+            self.armed = armed and self.signum is None
+            if armed and self.signum is not None:
+                raise Interrupted(self.name)
+
+    @property
+    def name(self) -> str | None:
+        return signal.Signals(self.signum).name if self.signum is not None else None
+
+    def restore(self) -> None:
+        self.armed = False
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+
+class _Child(subprocess.Popen):
+    """A child process leading its own process group: a Ctrl-C at the terminal reaches
+    the demo only (which stops the children in order), and a kill of the group reaches
+    what the child started itself (the daemon's planner worker)."""
+
+    def __init__(self, cmd: list[str], log_file: Any, env: dict[str, str]) -> None:
+        super().__init__(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=env,
+                         process_group=0)
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    if isinstance(proc, _Child):
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):  # the group is empty: all gone
+            pass
+
+
 def _stop(proc: subprocess.Popen | None, timeout_s: float = STOP_TIMEOUT_S) -> tuple[int | None,
                                                                                      float]:
-    """SIGTERM, wait, then SIGKILL; returns (exit code, seconds it took)."""
+    """SIGTERM, wait, then SIGKILL (the whole group of a _Child, also what its leader
+    left behind); returns (exit code, seconds it took)."""
     if proc is None:
         return None, 0.0
     t0 = time.monotonic()
@@ -209,8 +283,10 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float = STOP_TIMEOUT_S) -> t
         try:
             proc.wait(timeout_s)
         except subprocess.TimeoutExpired:
+            _kill_group(proc)
             proc.kill()
             proc.wait(5.0)
+    _kill_group(proc)
     return proc.returncode, time.monotonic() - t0
 
 
@@ -226,20 +302,22 @@ def _wait_line(path: Path, text: str, proc: subprocess.Popen, timeout_s: float) 
 
 
 def _start_dashboard(listen: str, zenoh_file: Path, out: Path,
-                     env: dict[str, str]) -> tuple[subprocess.Popen, Any, str | None]:
-    """``shadowwing dashboard`` as a client of the flight's router; (process, its log,
-    the URL it printed, or None if it did not come up)."""
+                     env: dict[str, str]) -> tuple[subprocess.Popen, Any]:
+    """``shadowwing dashboard`` as a client of the flight's router; (process, its log)."""
+    log_file = open(out / "dashboard.log", "w")  # noqa: SIM115 - closed by the caller
+    proc = _Child([sys.executable, "-m", "service.cli", "dashboard",
+                   "--zenoh-config", str(zenoh_file), "--listen", listen], log_file, env)
+    return proc, log_file
+
+
+def _dashboard_url(out: Path, proc: subprocess.Popen) -> str | None:
+    """The URL the dashboard printed, or None if it did not come up."""
     log_path = out / "dashboard.log"
-    log_file = open(log_path, "w")  # noqa: SIM115 - closed by the caller
-    proc = subprocess.Popen([sys.executable, "-m", "service.cli", "dashboard",
-                             "--zenoh-config", str(zenoh_file), "--listen", listen],
-                            stdout=log_file, stderr=subprocess.STDOUT, env=env)
-    url = None
     if _wait_line(log_path, "shadowwing dashboard: http", proc, 20.0):
         line = next(ln for ln in log_path.read_text().splitlines()
                     if "shadowwing dashboard: http" in ln)
-        url = line.split("shadowwing dashboard: ", 1)[1].strip()
-    return proc, log_file, url
+        return line.split("shadowwing dashboard: ", 1)[1].strip()
+    return None
 
 
 # -- analysis -------------------------------------------------------------------------
@@ -346,9 +424,9 @@ def analyse(scenario: Scenario, truth_path: Path, record_dir: Path) -> tuple[dic
     header = next((ln for ln in lines if ln.get("kind") == "header"), {})
     out["limits"] = daemon.get("limits")
     out["setpoint_checks"] = setpoint_checks(lines, daemon.get("limits"))
-    for key in ("setpoints_sent", "tracks_received", "tracks_rejected", "deadline_misses",
-                "engaged_s", "states", "flavor", "strategy", "plan_latency_ms", "solve_status",
-                "transitions", "plans", "plan_failures"):
+    for key in ("slots", "setpoints_sent", "tracks_received", "tracks_rejected",
+                "deadline_misses", "engaged_s", "states", "flavor", "strategy",
+                "plan_latency_ms", "solve_status", "transitions", "plans", "plan_failures"):
         out[key] = daemon.get(key)
     out["record_lines"] = len(lines)
     out["record_header"] = bool(header)
@@ -421,8 +499,10 @@ def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     record_dir = out / "record"
-    if (record_dir / "record.jsonl").exists():
-        (record_dir / "record.jsonl").unlink()
+    # a fresh flight: an earlier one's record and engagement marker (a daemon stopped
+    # while engaged leaves it, and would then wait for an engage command) go
+    for stale in (record_dir / "record.jsonl", record_dir / "engaged.marker"):
+        stale.unlink(missing_ok=True)
     truth = out / "truth.csv"
     fault_log = out / "faults.json"
     if fault_log.exists():
@@ -478,18 +558,25 @@ def main(args: argparse.Namespace) -> int:
     engaged_at = None
     problems: list[str] = []
     dash = dash_log = None
+    signals = _Signals()
+    daemon_rc = sim_rc = None
+    daemon_stop_s = 0.0
     try:
+        signals.install()
         if getattr(args, "dashboard", None):
-            dash, dash_log, url = _start_dashboard(args.dashboard, zenoh_file, out, env)
+            with signals.held():
+                dash, dash_log = _start_dashboard(args.dashboard, zenoh_file, out, env)
+            url = _dashboard_url(out, dash)
             print(f"shadowwing demo: dashboard at {url}" if url else
                   "shadowwing demo: the dashboard did not start (see dashboard.log)",
                   flush=True)
         if not args.quiet:
             print(f"shadowwing demo: {flavor}, scenario {scenario.name}, {args.duration:g} s "
                   f"engaged, zenoh {','.join(hub.connect)} -> {out}", flush=True)
-        daemon = subprocess.Popen(run_cmd, stdout=daemon_log, stderr=subprocess.STDOUT,
-                                  env=env)
-        sim = subprocess.Popen(sim_cmd, stdout=sim_log, stderr=subprocess.STDOUT, env=env)
+        with signals.held():
+            daemon = _Child(run_cmd, daemon_log, env)
+        with signals.held():
+            sim = _Child(sim_cmd, sim_log, env)
         if not _wait_line(out / "sim.log", "shadowwing sim: ready", sim, 60.0):
             problems.append("the simulator did not start (see sim.log)")
         last_print = 0.0
@@ -515,27 +602,42 @@ def main(args: argparse.Namespace) -> int:
             if now - last_print >= 2.0:
                 _progress(hub, t0, args.quiet)
                 last_print = now
-    except KeyboardInterrupt:
-        problems.append("interrupted")
+    except Interrupted as exc:
+        if not args.quiet:
+            print(f"shadowwing demo: {exc}: stopping the daemon and the simulator", flush=True)
     finally:
-        daemon_rc, daemon_stop_s = _stop(daemon)
-        sim_rc, _ = _stop(sim)
-        _stop(dash)
-        if dash_log is not None:
-            dash_log.close()
-        sim_log.close()
-        daemon_log.close()
+        # the daemon first (it stops commanding and closes its record), then its world;
+        # each stop guarded so that one failing still stops the others
+        signals.armed = False
+        for name, proc in (("daemon", daemon), ("simulator", sim), ("dashboard", dash)):
+            try:
+                rc, took_s = _stop(proc)
+            except Exception as exc:  # noqa: BLE001 - stop the rest anyway
+                problems.append(f"stopping the {name} failed: {type(exc).__name__}: {exc}")
+                _kill_group(proc)
+                rc, took_s = None, 0.0
+            if name == "daemon":
+                daemon_rc, daemon_stop_s = rc, took_s
+            elif name == "simulator":
+                sim_rc = rc
+        for f in (dash_log, sim_log, daemon_log):
+            if f is not None:
+                f.close()
         status_count = hub.status_count
         hub_tracks = hub.tracks_seen
         hub.close()
+    interrupted = signals.name
     if daemon_rc not in (0, None) and not problems:
         problems.append(f"the daemon exited with {daemon_rc} on SIGTERM")
     summary: dict[str, Any] = {"scenario": scenario.name, "flavor": flavor,
                                "duration_s_requested": args.duration,
                                "wall_time_s": time.monotonic() - t0,
+                               "interrupted": interrupted is not None,
                                "daemon_exit": daemon_rc, "daemon_stop_s": daemon_stop_s,
                                "sim_exit": sim_rc, "status_messages": status_count,
                                "router_tracks_seen": hub_tracks}
+    if interrupted:
+        summary["signal"] = interrupted
     log = None
     if (record_dir / "record.jsonl").exists() and truth.exists():
         try:
@@ -555,12 +657,13 @@ def main(args: argparse.Namespace) -> int:
         problems.append(f"{checks['nonfinite']} non-finite setpoint(s) sent")
     if checks.get("out_of_envelope"):
         problems.append(f"{checks['out_of_envelope']} out-of-envelope setpoint(s) sent")
-    if not summary.get("engaged_s"):
+    if not summary.get("engaged_s") and not interrupted:
         problems.append("never engaged")
     summary["problems"] = problems
-    summary["ok"] = not problems
+    # an interrupted flight is not a verdict on the system: never "ok"
+    summary["ok"] = not problems and not interrupted
     write_json(out / "summary.json", summary)
-    if log is not None and not args.no_plots:
+    if log is not None and not args.no_plots and signals.signum is None:
         from planner import plots
         from service.outputs import save_figures
 
@@ -580,4 +683,8 @@ def main(args: argparse.Namespace) -> int:
               f"(rejected {summary.get('tracks_rejected')}) -> {out / 'summary.json'}")
     for p in problems:  # quiet or not: a failed flight says why (on stderr)
         print(f"shadowwing demo: problem: {p}", file=sys.stderr)
+    signals.restore()
+    if signals.signum is not None:  # also a signal during the analysis: no plots
+        print(f"shadowwing demo: interrupted by {signals.name}", file=sys.stderr)
+        return 128 + signals.signum
     return 0 if not problems else 1

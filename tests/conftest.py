@@ -15,7 +15,8 @@ import pytest
 # test_console's experiments, whose pool takes both cores
 REAL_TIME_MODULES = frozenset({
     "test_console", "test_daemon_e2e", "test_daemon_mavlink", "test_daemon_zenoh",
-    "test_dashboard", "test_demo", "test_mavlink2", "test_reliability", "test_security",
+    "test_dashboard", "test_demo", "test_demo_signals", "test_mavlink2", "test_reliability",
+    "test_security",
     "test_sim_fidelity_wire", "test_sim_mavlink", "test_systemd", "test_target_zenoh",
 })
 
