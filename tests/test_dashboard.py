@@ -32,6 +32,9 @@ from wire.tracks import encode_track, track_key
 
 HOME = Home(-35.363261, 149.165230, 584.0)
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+# CI (.ci/run) installs Chromium and sets this: there a missing browser fails the page
+# tests instead of skipping them
+REQUIRE_BROWSER = "SHADOWWING_REQUIRE_BROWSER"
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -385,8 +388,20 @@ def changed_pixels(a: bytes, b: bytes) -> int:
     return int(np.count_nonzero(np.abs(ia - ib).sum(axis=2) > 30))
 
 
+def require_chromium() -> None:
+    """Skip a page test where no Chromium is on PATH; fail it where the environment
+    says a browser is required."""
+    if CHROMIUM is not None:
+        return
+    reason = "chromium is not on PATH (Debian package chromium; .ci/run installs it)"
+    if os.environ.get(REQUIRE_BROWSER, "") not in ("", "0"):
+        pytest.fail(f"{reason} and {REQUIRE_BROWSER} is set", pytrace=False)
+    pytest.skip(reason)
+
+
 @pytest.fixture
 def live(tmp_path):
+    require_chromium()
     pub = Publisher(free_port()).start()
     gw = browser = None
     try:
