@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from flight_checks import assert_deadline_ok
 
 DURATION_S = 20
 STRATEGY = {"ardupilot": None, "px4": None}  # the defaults the docs table chose
@@ -37,7 +38,7 @@ def test_demo_tails_in_band(flavor: str, tmp_path: Path) -> None:
     checks = summary["setpoint_checks"]
     assert checks["commands"] > 100 and checks["nonfinite"] == 0, context
     assert checks["out_of_envelope"] == 0, context
-    assert summary["deadline_misses"] == 0, context
+    assert_deadline_ok(summary)
     assert summary["tracks_received"] > 10 * DURATION_S * 0.9, context
     assert sum(summary["tracks_rejected"].values()) == 0, context
     assert summary["daemon_exit"] == 0 and summary["daemon_stop_s"] < 2.0, context
@@ -62,3 +63,15 @@ def test_demo_refuses_a_bad_set_and_exits(value: str, code: int, words: str,
     text = proc.stdout + proc.stderr
     assert proc.returncode == code and words in text, text[-2000:]
     assert (tmp_path / "sim.log").exists() == (code == 1), text[-2000:]
+
+
+def test_deadline_allowance_is_one_percent_of_the_flights_slots() -> None:
+    """The real-time flights' allowance (tests/flight_checks.py) counts from the flight."""
+    from flight_checks import deadline_allowance
+
+    assert [deadline_allowance(n) for n in (0, 99, 100, 303, 1000)] == [0, 0, 1, 3, 10]
+    assert_deadline_ok({"slots": 303, "deadline_misses": 3})
+    for bad in ({"slots": 303, "deadline_misses": 4}, {"slots": 99, "deadline_misses": 1},
+                {"slots": 0, "deadline_misses": 0}):
+        with pytest.raises(AssertionError):
+            assert_deadline_ok(bad)

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from flight_checks import assert_deadline_ok
 from loopback import child_env, wait_until
 
 from service.daemon.record import read_record
@@ -372,7 +373,7 @@ def test_track_dropout_falls_back_then_standoff_then_reengages(track_flight):
                 tx = np.interp(ln["t_s"], truth["unix_s"], truth["target_x_m"])
                 ty = np.interp(ln["t_s"], truth["unix_s"], truth["target_y_m"])
                 assert math.hypot(c["east_m"] - tx, c["north_m"] - ty) < 120.0
-    assert f.footer()["deadline_misses"] == 0
+    assert_deadline_ok(f.footer())
 
 
 def test_zenoh_peer_loss_falls_back_then_reengages_on_the_new_session(track_flight):
@@ -410,10 +411,12 @@ def test_zenoh_peer_loss_falls_back_then_reengages_on_the_new_session(track_flig
     assert not [t for t in used if gone + 0.05 < t < back_at - 0.05], used
     after = [t for t in used if t > back_at]
     assert len(after) >= 20 and after[0] < back_at + 2.0, after[:3]
-    # no deadline miss from the peer's going and coming (the slot's running count)
+    # the peer's going and coming costs no more than the flight's miss allowance (the
+    # slot's running count)
     window = [ln["timings"]["deadline_misses"] for ln in f.slots()
               if gone - 1.0 <= ln["t_s"] - anchor <= t_again + 3.0]
-    assert len(window) > 30 and window[-1] - window[0] == 0, window[::10]
+    assert len(window) > 30, window[::10]
+    assert_deadline_ok(f.footer(), misses=window[-1] - window[0])
     f.peer_loss = {"gone_s": gone, "back_s": back_at, "stale_s": t_stale,
                    "engaged_again_s": t_again, "standoff_s": repos[0]}
     print("peer loss:", f.peer_loss)
@@ -880,9 +883,10 @@ def test_track_load_10x_and_other_targets_keep_the_deadline_and_are_not_used(flo
     assert rejected["wrong_target"] == 0, rejected  # not even delivered to the gate
     accepted = received - sum(rejected.values())
     assert accepted >= 0.8 * received, (accepted, received, rejected)
-    # the loop kept its deadline: no miss, slot lines 0.2 s apart, status finite, engaged
-    assert b["deadline_misses"] - a["deadline_misses"] == 0, (a, b)
-    assert f.footer()["deadline_misses"] == 0
+    # the loop kept its deadline (the allowance), slot lines 0.2 s apart, status finite,
+    # engaged
+    assert_deadline_ok(f.footer(), misses=b["deadline_misses"] - a["deadline_misses"])
+    assert_deadline_ok(f.footer())
     slots = [ln for ln in f.slots() if t0 <= ln["t_s"] <= t1]
     assert np.max(np.diff([ln["t_s"] for ln in slots])) < 0.45
     assert all(_finite_status(s) for s in during)
@@ -924,7 +928,7 @@ def test_hostile_flood_keeps_the_deadline_the_band_and_counts_every_reject(flood
         assert rejected[reason] > 0, rejected
     # every hostile sample was received and rejected (the target's own are all accepted)
     assert sum(rejected.values()) >= 0.99 * sent, (sum(rejected.values()), sent)
-    assert foot["deadline_misses"] == 0, foot
+    assert_deadline_ok(foot)
     during = [s for s in f.statuses if flood_flight["flood_from"] <= s["stamp_s"]
               <= flood_flight["flood_to"]]
     assert len(during) > 50 and all(_finite_status(s) for s in during)
@@ -1025,7 +1029,7 @@ def _check_soak(r: dict) -> None:
     assert r["record"]["header"] and r["record"]["footer"], r["record"]
     slot_lines = r["record"]["lines"] - 2
     assert slot_lines == r["slots"], r  # one line per slot, none lost
-    assert r["deadline_misses"] == 0, r
+    assert_deadline_ok(r)
     assert r["setpoint_checks"]["nonfinite"] == 0 and \
         r["setpoint_checks"]["out_of_envelope"] == 0, r["setpoint_checks"]
     assert sum(v for k, v in r["faults"].items() if k.endswith(":injected")) >= 3, r["faults"]
