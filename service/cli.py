@@ -235,6 +235,12 @@ def build_parser() -> argparse.ArgumentParser:
                            "[[fault]] tables)")
     demo.add_argument("--airframe", choices=("small-uav", "paper"), default=None,
                       help="simulator airframe preset (default: paper, Table I)")
+    demo.add_argument("--load", type=_int_at_least(0), default=0, metavar="N",
+                      help="N busy processes competing for the CPU during the flight (the "
+                           "video pipeline's stand-in); the deadline figures are printed")
+    demo.add_argument("--sched", choices=("default", "unit"), default="default",
+                      help="unit: run the daemon with systemd/shadowwing.service's Nice= "
+                           "(and CPUSchedulingPolicy=, if set); needs root or CAP_SYS_NICE")
     demo.add_argument("--out", default="out/demo", help="output directory")
     demo.add_argument("--no-plots", action="store_true")
     demo.add_argument("--quiet", action="store_true", help="no progress display")

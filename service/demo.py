@@ -53,6 +53,43 @@ CRUISE_PARAM = {"ardupilot": "AIRSPEED_CRUISE", "px4": "FW_AIRSPD_TRIM"}
 START_MODE = {"ardupilot": "FBWA", "px4": "POSCTL"}
 ENGAGE_TIMEOUT_S = 90.0
 STOP_TIMEOUT_S = 5.0
+UNIT_FILE = Path(__file__).resolve().parents[1] / "systemd" / "shadowwing.service"
+# ``--load N``: N of these, the video pipeline's stand-in (a core each, when they get it)
+BUSY_LOOP = "while True:\n    pass\n"
+SCHED_POLICIES = {"other": os.SCHED_OTHER, "batch": os.SCHED_BATCH, "idle": os.SCHED_IDLE,
+                  "fifo": os.SCHED_FIFO, "rr": os.SCHED_RR}
+# applies the scheduling, then execs the daemon: what systemd does before ExecStart
+# (the group nice goes to the new session's autogroup, "" for none)
+_SCHED_EXEC = """import os, sys
+nice, policy, priority = (int(a) for a in sys.argv[1:4])
+try:
+    if sys.argv[4]:
+        with open("/proc/self/autogroup", "w") as f:
+            f.write(sys.argv[4])
+    if policy >= 0:
+        os.sched_setscheduler(0, policy, os.sched_param(priority))
+    os.setpriority(os.PRIO_PROCESS, 0, nice)
+except OSError as exc:
+    sys.exit(f"shadowwing demo: --sched unit: cannot apply nice {nice}: {exc} "
+             "(needs root or CAP_SYS_NICE)")
+os.execv(sys.argv[5], sys.argv[5:])
+"""
+AUTOGROUP_SWITCH = Path("/proc/sys/kernel/sched_autogroup_enabled")
+
+
+def autogroup_enabled() -> bool:
+    """The kernel groups processes by session (sched(7), "The autogroup feature"):
+    between sessions the group's nice decides, as the cgroup's weight does under systemd."""
+    try:
+        return AUTOGROUP_SWITCH.read_text().strip() == "1"
+    except OSError:
+        return False
+
+
+def weight_as_nice(cpu_weight: float) -> int:
+    """The nice whose CFS weight stands to nice 0's as ``cpu_weight`` to CPUWeight's
+    default 100 (the kernel's weights step 1.25x a nice level)."""
+    return max(-20, min(19, round(-math.log(cpu_weight / 100.0) / math.log(1.25))))
 
 
 def free_port(kind: int) -> int:
@@ -200,6 +237,103 @@ class Hub:
             self.session.close()
 
 
+def unit_scheduling(path: Path = UNIT_FILE) -> dict[str, Any]:
+    """The CPU scheduling shadowwing.service gives the daemon (its [Service] Nice=,
+    CPUSchedulingPolicy=, CPUSchedulingPriority=, CPUWeight=); ValueError if unreadable."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ValueError(f"--sched unit: cannot read the unit ({exc})") from None
+    keys: dict[str, str] = {}
+    section = ""
+    for raw in text.splitlines():
+        line = raw.strip()
+        if line.startswith("[") and line.endswith("]"):
+            section = line
+        elif section == "[Service]" and "=" in line and not line.startswith(("#", ";")):
+            key, _, value = line.partition("=")
+            keys[key.strip()] = value.strip()
+    try:
+        nice = int(keys.get("Nice", "0"))
+        priority = int(keys.get("CPUSchedulingPriority", "0"))
+        policy = keys.get("CPUSchedulingPolicy")
+        if policy is not None and policy not in SCHED_POLICIES:
+            raise ValueError(f"CPUSchedulingPolicy={policy}")
+    except ValueError as exc:
+        raise ValueError(f"--sched unit: {path}: {exc}") from None
+    try:
+        weight = float(keys["CPUWeight"]) if "CPUWeight" in keys else None
+    except ValueError:
+        raise ValueError(f"--sched unit: {path}: CPUWeight={keys['CPUWeight']}") from None
+    return {"unit": str(path), "nice": nice, "policy": policy, "priority": priority,
+            "cpu_weight": keys.get("CPUWeight"),
+            # where sessions are the groups, CPUWeight= becomes the session's nice
+            "group_nice": weight_as_nice(weight) if weight and autogroup_enabled() else None}
+
+
+def sched_command(sched: dict[str, Any], cmd: list[str]) -> list[str]:
+    """``cmd`` run under ``sched`` (unit_scheduling's): set, then exec. With a group
+    nice the command must start a session of its own (_Child's new_session)."""
+    policy = SCHED_POLICIES[sched["policy"]] if sched["policy"] else -1
+    group = "" if sched.get("group_nice") is None else str(sched["group_nice"])
+    return [sys.executable, "-c", _SCHED_EXEC, str(sched["nice"]), str(policy),
+            str(sched["priority"]), group, *cmd]
+
+
+def _proc_nices(pid: int) -> list[int]:
+    """The nice value of each thread of ``pid`` (/proc/PID/task/TID/stat, field 19)."""
+    out = set()
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return []
+    for tid in tids:
+        try:
+            stat = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
+        except OSError:
+            continue
+        out.add(int(stat.rsplit(")", 1)[1].split()[16]))
+    return sorted(out)
+
+
+def process_tree_nices(pid: int) -> dict[str, Any]:
+    """Nice values of a process's threads and of its direct children's, by role: what
+    scheduling the daemon and its planner worker really ran with."""
+    roles: dict[str, Any] = {"daemon": _proc_nices(pid)}
+    try:
+        roles["daemon_autogroup"] = Path(f"/proc/{pid}/autogroup").read_text().strip()
+    except OSError:
+        pass
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            cmdline = Path(f"/proc/{entry}/cmdline").read_bytes().decode(errors="replace")
+        except OSError:
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[1]) != pid:
+            continue
+        role = ("planner_worker" if "spawn_main" in cmdline else
+                "resource_tracker" if "resource_tracker" in cmdline else f"child {entry}")
+        roles[role] = _proc_nices(int(entry))
+    return roles
+
+
+def bench_figures(summary: dict[str, Any]) -> dict[str, Any]:
+    """The deadline figures of a flight (``--load``, docs/bench.md): misses as a count
+    and a share of the daemon's slots, plan latency quantiles, share in band."""
+    slots = summary.get("slots") or 0
+    misses = summary.get("deadline_misses")
+    lat = summary.get("plan_latency_ms") or {}
+    return {"deadline_misses": misses, "slots": slots,
+            "miss_percent": (100.0 * misses / slots) if slots and misses is not None
+            else None,
+            "plan_latency_ms": {"p50": lat.get("median"), "p95": lat.get("p95"),
+                                "max": lat.get("max")},
+            "in_band_fraction": summary.get("in_band_fraction")}
+
+
 class Interrupted(Exception):
     """SIGTERM or SIGINT to the demo, raised in its main thread to end the flight."""
 
@@ -256,11 +390,13 @@ class _Signals:
 class _Child(subprocess.Popen):
     """A child process leading its own process group: a Ctrl-C at the terminal reaches
     the demo only (which stops the children in order), and a kill of the group reaches
-    what the child started itself (the daemon's planner worker)."""
+    what the child started itself (the daemon's planner worker). ``new_session``: also
+    its own session (its own autogroup)."""
 
-    def __init__(self, cmd: list[str], log_file: Any, env: dict[str, str]) -> None:
-        super().__init__(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=env,
-                         process_group=0)
+    def __init__(self, cmd: list[str], log_file: Any, env: dict[str, str],
+                 new_session: bool = False) -> None:
+        group = {"start_new_session": True} if new_session else {"process_group": 0}
+        super().__init__(cmd, stdout=log_file, stderr=subprocess.STDOUT, env=env, **group)
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
@@ -524,6 +660,15 @@ def main(args: argparse.Namespace) -> int:
     except (KeyError, ValueError) as exc:
         print(f"shadowwing demo: {exc}", file=sys.stderr)
         return 2
+    load_n = int(getattr(args, "load", 0) or 0)
+    sched_mode = getattr(args, "sched", None) or "default"
+    sched = None
+    if sched_mode == "unit":
+        try:
+            sched = unit_scheduling()
+        except ValueError as exc:
+            print(f"shadowwing demo: {exc}", file=sys.stderr)
+            return 2
     cfg_path = out / "daemon.toml"
     # The daemon is told the aircraft's battery, as an operator configures it.
     text = daemon_config(scenario, flavor, mport, str(zenoh_file.resolve()), args.strategy,
@@ -551,6 +696,8 @@ def main(args: argparse.Namespace) -> int:
     cfg_path.write_text(text)
     run_cmd = [sys.executable, "-m", "service.cli", "run", "--config", str(cfg_path),
                "--record", str(record_dir)]
+    if sched is not None:
+        run_cmd = sched_command(sched, run_cmd)
     sim = daemon = None
     sim_log = open(out / "sim.log", "w")  # noqa: SIM115
     daemon_log = open(out / "daemon.log", "w")  # noqa: SIM115
@@ -561,8 +708,13 @@ def main(args: argparse.Namespace) -> int:
     signals = _Signals()
     daemon_rc = sim_rc = None
     daemon_stop_s = 0.0
+    load: list[subprocess.Popen] = []
+    nices: dict[str, Any] = {}
     try:
         signals.install()
+        for _ in range(load_n):  # the competing load, before the flight
+            with signals.held():
+                load.append(_Child([sys.executable, "-c", BUSY_LOOP], subprocess.DEVNULL, env))
         if getattr(args, "dashboard", None):
             with signals.held():
                 dash, dash_log = _start_dashboard(args.dashboard, zenoh_file, out, env)
@@ -574,7 +726,8 @@ def main(args: argparse.Namespace) -> int:
             print(f"shadowwing demo: {flavor}, scenario {scenario.name}, {args.duration:g} s "
                   f"engaged, zenoh {','.join(hub.connect)} -> {out}", flush=True)
         with signals.held():
-            daemon = _Child(run_cmd, daemon_log, env)
+            daemon = _Child(run_cmd, daemon_log, env,
+                            new_session=bool(sched and sched["group_nice"] is not None))
         with signals.held():
             sim = _Child(sim_cmd, sim_log, env)
         if not _wait_line(out / "sim.log", "shadowwing sim: ready", sim, 60.0):
@@ -597,6 +750,8 @@ def main(args: argparse.Namespace) -> int:
             if engaged_at is None and now - t0 > ENGAGE_TIMEOUT_S:
                 problems.append(f"never engaged within {ENGAGE_TIMEOUT_S:g} s")
                 break
+            if engaged_at is not None and not nices and now - engaged_at >= 2.0:
+                nices = process_tree_nices(daemon.pid)  # the worker is up once engaged
             if engaged_at is not None and now - engaged_at >= args.duration:
                 break
             if now - last_print >= 2.0:
@@ -609,7 +764,9 @@ def main(args: argparse.Namespace) -> int:
         # the daemon first (it stops commanding and closes its record), then its world;
         # each stop guarded so that one failing still stops the others
         signals.armed = False
-        for name, proc in (("daemon", daemon), ("simulator", sim), ("dashboard", dash)):
+        stops = [("load", proc) for proc in load]  # the flight is over: the load first
+        stops += [("daemon", daemon), ("simulator", sim), ("dashboard", dash)]
+        for name, proc in stops:
             try:
                 rc, took_s = _stop(proc)
             except Exception as exc:  # noqa: BLE001 - stop the rest anyway
@@ -638,6 +795,8 @@ def main(args: argparse.Namespace) -> int:
                                "router_tracks_seen": hub_tracks}
     if interrupted:
         summary["signal"] = interrupted
+    summary["load"] = {"busy_processes": load_n, "sched": sched_mode, "unit_sched": sched,
+                       "nice_seen": nices}
     log = None
     if (record_dir / "record.jsonl").exists() and truth.exists():
         try:
@@ -652,6 +811,7 @@ def main(args: argparse.Namespace) -> int:
             summary["faults"] = json.loads(fault_log.read_text())["counts"]
         except (OSError, ValueError, KeyError) as exc:
             problems.append(f"no fault log from the simulator ({exc})")
+    summary["bench"] = bench_figures(summary)
     checks = summary.get("setpoint_checks") or {}
     if checks.get("nonfinite"):
         problems.append(f"{checks['nonfinite']} non-finite setpoint(s) sent")
@@ -681,6 +841,19 @@ def main(args: argparse.Namespace) -> int:
               f"setpoints {summary.get('setpoints_sent')}, deadline misses "
               f"{summary.get('deadline_misses')}, tracks {summary.get('tracks_received')} "
               f"(rejected {summary.get('tracks_rejected')}) -> {out / 'summary.json'}")
+    if load_n or sched is not None:  # the benchmark's line, quiet or not
+        b = summary["bench"]
+        lat = b["plan_latency_ms"]
+
+        def num(x: Any, fmt: str) -> str:
+            return "-" if x is None else format(x, fmt)
+
+        print(f"shadowwing demo: load {load_n} busy process(es), sched {sched_mode}: "
+              f"deadline misses {b['deadline_misses']} of {b['slots']} slots "
+              f"({num(b['miss_percent'], '.2f')} %), plan latency p50 "
+              f"{num(lat['p50'], '.0f')} ms p95 {num(lat['p95'], '.0f')} ms max "
+              f"{num(lat['max'], '.0f')} ms, in band {num(b['in_band_fraction'], '.3f')}, "
+              f"nice {nices}", flush=True)
     for p in problems:  # quiet or not: a failed flight says why (on stderr)
         print(f"shadowwing demo: problem: {p}", file=sys.stderr)
     signals.restore()

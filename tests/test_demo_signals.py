@@ -31,13 +31,16 @@ def _gone(p: psutil.Process) -> bool:
         return True
 
 
-@pytest.mark.parametrize("sig, when", [(signal.SIGTERM, "engaged"),
-                                       (signal.SIGINT, "flying")], ids=["SIGTERM", "SIGINT"])
-def test_demo_stops_its_children_and_writes_an_interrupted_summary(sig, when, tmp_path):
+@pytest.mark.parametrize("sig, when, load", [(signal.SIGTERM, "engaged", 1),
+                                             (signal.SIGINT, "flying", 0)],
+                         ids=["SIGTERM", "SIGINT"])
+def test_demo_stops_its_children_and_writes_an_interrupted_summary(sig, when, load, tmp_path):
+    """With ``--load 1`` the busy process it starts is stopped on the signal too."""
     out = tmp_path / "demo"
     demo = subprocess.Popen([*_shadowwing(), "demo", "--duration", "120", "--out", str(out),
-                             "--quiet", "--no-plots"], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, env=child_env())
+                             "--quiet", "--no-plots", "--load", str(load)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=child_env())
     children: list[psutil.Process] = []
     try:
         # engaged: the daemon's engagement marker; flying: the simulator is up and the
@@ -56,7 +59,8 @@ def test_demo_stops_its_children_and_writes_an_interrupted_summary(sig, when, tm
         names = " ".join(" ".join(c.cmdline()) for c in children)
         # the daemon and the simulator; once engaged also the daemon's planner worker
         assert " run " in names and " sim " in names, names
-        assert len(children) >= (3 if when == "engaged" else 2), names
+        assert len(children) >= (3 if when == "engaged" else 2) + load, names
+        assert names.count("while True") == load, names
         demo.send_signal(sig)
         try:
             text, _ = demo.communicate(timeout=EXIT_TIMEOUT_S)
@@ -69,6 +73,7 @@ def test_demo_stops_its_children_and_writes_an_interrupted_summary(sig, when, tm
         summary = json.loads((out / "summary.json").read_text())
         assert summary["interrupted"] is True and summary["signal"] == sig.name, summary
         assert summary["ok"] is False and summary["daemon_exit"] == 0, summary
+        assert summary["load"]["busy_processes"] == load, summary["load"]
         if when == "engaged":  # the flight so far was measured, as a full flight is
             assert summary["engaged_s"] > 0 and summary["setpoints_sent"] > 0, summary
             assert 0.0 <= summary["in_band_fraction"] <= 1.0, summary

@@ -167,6 +167,56 @@ def test_unit_supervision_and_sandbox_directives():
     assert set(env) == {"SHADOWWING_ARGS"}
 
 
+def test_unit_cpu_scheduling_puts_the_flight_before_other_work():
+    """Nice= and CPUWeight= above ordinary work, no real-time policy (the sandbox keeps
+    RestrictRealtime=yes); the worker sits between the loop and ordinary processes."""
+    from service.daemon.planner_worker import worker_nice
+    from service.demo import unit_scheduling
+
+    d = _directives(UNIT)
+    nice, weight = int(d["Nice"][0]), int(d["CPUWeight"][0])
+    assert -20 <= nice < 0 and 100 < weight <= 10000, (nice, weight)
+    assert d["RestrictRealtime"] == ["yes"] and "CPUSchedulingPolicy" not in d
+    sched = unit_scheduling(UNIT)  # what `shadowwing demo --sched unit` applies
+    assert (sched["nice"], sched["policy"], sched["cpu_weight"]) == (nice, None, str(weight))
+    assert nice < worker_nice(nice) < 0
+    assert [worker_nice(n) for n in (0, 5, -1, -3)] == [0, 5, 0, 0]
+
+
+_WORKER_NICE_PROBE = textwrap.dedent('''
+    import os, sys
+    from service.daemon.planner_worker import PlannerWorker
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, int(sys.argv[1]))
+    except PermissionError:
+        sys.exit(77)
+    worker = PlannerWorker()
+    worker.start()
+    pid = worker._pool.submit(os.getpid).result(timeout=120)
+    nices = set()
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        stat = open(f"/proc/{pid}/task/{tid}/stat").read()
+        nices.add(int(stat.rsplit(")", 1)[1].split()[16]))
+    worker.stop()
+    print(os.getpriority(os.PRIO_PROCESS, 0), *sorted(nices))
+''')
+
+
+@pytest.mark.parametrize("loop_nice", ["unit", 0])
+def test_planner_worker_runs_below_a_prioritised_loop(loop_nice):
+    """A daemon at the unit's Nice= spawns its planner worker, every thread of it, at
+    worker_nice(); a daemon without priority leaves its worker at its own nice."""
+    from service.daemon.planner_worker import worker_nice
+
+    nice = int(_directives(UNIT)["Nice"][0]) if loop_nice == "unit" else loop_nice
+    proc = subprocess.run([sys.executable, "-c", _WORKER_NICE_PROBE, str(nice)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=180)
+    if proc.returncode == 77:
+        pytest.skip(f"not permitted to set nice {nice} here (needs root or CAP_SYS_NICE)")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert [int(v) for v in proc.stdout.split()] == [nice, worker_nice(nice)], proc.stdout
+
+
 @needs_analyze
 def test_exposure_score_in_docs_is_the_measured_one(tmp_path):
     copy = _unit_with_real_binary(UNIT, tmp_path)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
 import signal
 import sys
 import time
@@ -25,7 +26,7 @@ from service.daemon.config import DaemonConfig, config_to_dict, signing_key_byte
 from service.daemon.control_loop import ControlLoop, unix_monotonic
 from service.daemon.limits import limits_summary
 from service.daemon.mavlink_io import MavlinkIO
-from service.daemon.planner_worker import PlannerWorker
+from service.daemon.planner_worker import PlannerWorker, worker_nice
 from service.daemon.record import FlightRecord, dumps
 from service.daemon.telemetry import Telemetry
 from service.daemon.track_gate import TrackGateSettings
@@ -99,6 +100,9 @@ async def run_daemon(cfg: DaemonConfig, record_dir: str | None = None,
     worker = PlannerWorker()
     worker.start()
     components.append(("planner worker", worker.stop))
+    loop_nice = os.getpriority(os.PRIO_PROCESS, 0)
+    log.info("scheduling: control loop nice %d, planner worker nice %d (docs/deploy.md, "
+             "CPU scheduling)", loop_nice, worker_nice(loop_nice))
     record = None
     directory = record_dir or cfg.record.dir
     if directory:

@@ -9,6 +9,10 @@ compiles the planner once, before the first slot.
 
 ``configure(settings, vehicle)`` rebuilds the planner in the worker when the envelope
 in force changes (the autopilot's parameters arrive after start-up).
+
+Scheduling: a daemon given priority (a negative nice, as shadowwing.service sets) runs
+its worker WORKER_NICE_ABOVE_LOOP nice levels below the control loop, never below
+ordinary processes (docs/deploy.md, "CPU scheduling").
 """
 
 from __future__ import annotations
@@ -28,6 +32,10 @@ from planner.settings import PlannerSettings, VehicleModel
 from planner.types import MonitorState, PlanResult, TargetForecast
 
 _PLANNER: MpcPlanner | None = None
+
+# Nice levels the worker sits below a prioritised control loop: the loop, which sends the
+# setpoints, wins the CPU whenever it wakes; the worker still outweighs the video pipeline.
+WORKER_NICE_ABOVE_LOOP = 5
 
 
 @dataclass(frozen=True)
@@ -55,10 +63,41 @@ class PlanReply:
     compute_s: float  # wall time inside the worker
 
 
+def worker_nice(loop_nice: int) -> int:
+    """The worker's nice for a control loop at ``loop_nice``: the loop's own when it has
+    no priority (>= 0), else WORKER_NICE_ABOVE_LOOP above it but at most 0."""
+    if loop_nice >= 0:
+        return loop_nice
+    return min(loop_nice + WORKER_NICE_ABOVE_LOOP, 0)
+
+
+def set_process_nice(nice: int) -> int:
+    """Every thread of this process at ``nice`` (on Linux a nice value is per thread,
+    and numpy's BLAS starts threads at import); returns the nice in force. Raising the
+    value needs no privilege; a refusal leaves the inherited one."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+        except OSError:  # a thread gone meanwhile, or not permitted
+            pass
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
+def _init_worker(parent_pid: int, loop_nice: int) -> None:
+    """The worker's initializer: its scheduling (worker_nice), then the parent watch."""
+    if loop_nice < 0:
+        set_process_nice(worker_nice(loop_nice))
+    _exit_with_parent(parent_pid)
+
+
 def _exit_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
-    """The worker's initializer: a thread that ends the worker once the daemon that
-    started it is gone. A daemon killed with SIGKILL cannot shut its pool down, and the
-    spawned worker would otherwise live on as an orphan (seen after the kill -9 test)."""
+    """A thread that ends the worker once the daemon that started it is gone. A daemon
+    killed with SIGKILL cannot shut its pool down, and the spawned worker would
+    otherwise live on as an orphan (seen after the kill -9 test)."""
 
     def watch() -> None:
         while True:
@@ -109,9 +148,11 @@ class PlannerWorker:
 
     def start(self) -> None:
         if self._pool is None:
+            # the loop's nice is read here, in the thread that spawns the worker
             self._pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"),
-                                             initializer=_exit_with_parent,
-                                             initargs=(os.getpid(),))
+                                             initializer=_init_worker,
+                                             initargs=(os.getpid(),
+                                                       os.getpriority(os.PRIO_PROCESS, 0)))
 
     async def configure(self, settings: PlannerSettings, vehicle: VehicleModel) -> float:
         """Build (and compile) the planner in the worker; returns the build time, s."""
