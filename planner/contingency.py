@@ -1,34 +1,9 @@
 """Contingency (scenario) MPC against a target that manoeuvres without warning.
 
-Pure computation, no I/O. Frame: x east, y north, z up, metres about home.
-
-Besides the main plan (which follows the mean forecast), the subproblem (19) carries
-``BRANCH_COUNT`` short branch trajectories of ``robust_lead_s`` each. Branch j assumes
-that the target, now at p0 with velocity v (from the forecast's first step), does
-something the forecast cannot know:
-
-* while it moves (|v| >= HOVER_SPEED_M_S): it turns on the spot by +90, -90, +135,
-  -135 or 180 degrees and flies on at its speed, or it stops and hovers;
-* while it hovers: it sets off straight on (its last heading), left, right, back, or
-  at +-135 degrees.
-
-A branch target flies at the largest speed the target was seen at (its cruise speed),
-so a target that slows down or hovers is still assumed to set off at full speed.
-
-Each branch has its own accelerations, velocities and positions (the same dynamics,
-acceleration, speed, stall-side, climb and altitude bounds as the main plan), shares
-the first ``shared_slots`` accelerations with the main plan (non-anticipativity: the
-monitor cannot know about the manoeuvre before the forecast shows it; the delay is
-``DETECTION_DELAY_S``), and must keep the distance band about its own target path
-with an elastic, penalised slack (the main band's penalty). Branches add no energy
-or disguise to the objective: they only restrict the first accelerations to those
-from which the monitor can still keep the band whatever the target does. This keeps
-the monitor where it can recover (docs/manoeuvres.md, behind the target), and only
-as much as the target's present state demands.
-
-The branch distance band is linearised like the main one (planner/taylor.py, (15c)
-corrected): the branches' positions of the last solve, shifted by one slot when a new
-slot starts, are the reference; before any solve the main plan's reference is.
+Pure computation, no I/O; frame x east, y north, z up, metres about home. Besides the
+main plan, subproblem (19) carries ``BRANCH_COUNT`` branch plans, one per manoeuvre the
+forecast cannot know yet, that share the first accelerations and must each keep the band
+about their own target path (docs/manoeuvres.md, *What is there*).
 """
 
 from __future__ import annotations
@@ -51,31 +26,17 @@ HOVER_SPEED_M_S = 1.0  # below this the target is taken to hover
 # plan's accelerations over this time. Optimistic for a turn at speed (the forecast
 # follows one 0.6-1.4 s late, measured), and kept so: see HOVER_SET_OFF_LEAD_S
 DETECTION_DELAY_S = 0.4
-# A hovering target's set-off branches start this far into the set-off, so that with
-# the DETECTION_DELAY_S of shared slots they assume the set-off known 1.0 s late. The
-# forecast (IMM, confirmed gate) has the target's velocity within 2 m/s 0.6-1.2 s after
-# a set-off on stop-and-go, and 0.6-1.4 s after a turn at speed (seeds 0-2, measured
-# 2026-12-17, docs/manoeuvres.md). Only the set-off gets the measured delay: from a
-# loiter the monitor can then still keep the band by waiting closer, while a sharp
-# turn known 1.0 s late cannot be recovered inside the band at all (the kinematic
-# bound), and with the longer delay on every branch the corners and the reversal lost
-# band time instead. With it, stop-and-go over seeds 0-4 (no deadline): in band 98.1 %
-# of the slots on average instead of 95.3 %, worst distance 1.20 instead of 1.36 d_max,
-# 15.5 % less disguise (same page).
+# A hovering target's set-off branches start this far into the set-off: with the shared
+# slots, the set-off known 1.0 s late, the measured median. Turns keep 0.4 s, since a sharp
+# turn known late cannot be recovered inside the band (docs/manoeuvres.md).
 HOVER_SET_OFF_LEAD_S = 0.6
-# the branches' band: [d_min, BRANCH_REACH d_max], its slack penalised at
-# BRANCH_PENALTY_SHARE of the main band's per metre and slot (the main plan's band comes
-# first). 1.0: a branch keeps the band itself. Measured 2026-12-17 (docs/manoeuvres.md,
-# no time budget, forecast seeds 0-3): stop-and-go in band 96.4 % of the slots (worst
-# seed 91.5 %, worst distance 1.08 d_max) against 88.8 % (83.5 %, 1.25 d_max) with the
-# former 1.2, which let every branch plan a recovery out to 1.2 d_max
+# the branches' band: [d_min, BRANCH_REACH d_max], its far slack at BRANCH_PENALTY_SHARE
+# of the main band's penalty (the main band comes first). 1.0: a branch keeps the band
+# itself, so the monitor waits closer to a hovering target (docs/manoeuvres.md).
 BRANCH_REACH = 1.0
 BRANCH_PENALTY_SHARE = 0.25
-# ... and its slack under d_min (the monitor too close to a target that turned towards
-# it: a collision risk, not a lost view) at BRANCH_CLOSE_PENALTY_SHARE of it. Measured
-# 2026-12-17 (docs/manoeuvres.md, seeds 0-4, no deadline): with 4 the reversal's
-# closest approach was 8.3 m (d_min 10 m) instead of 2.6 m with one slack for both
-# edges at 0.25, and stop-and-go's mean in-band share rose from 93.8 % to 95.3 %
+# ... and its slack under d_min at BRANCH_CLOSE_PENALTY_SHARE: too close to a target that
+# turned towards the monitor is a collision risk, not a lost view (docs/manoeuvres.md).
 BRANCH_CLOSE_PENALTY_SHARE = 4.0
 BRANCH_STEP_SLOTS = 2  # a branch's acceleration is held this many slots after the shared ones
 # At its end a branch should fly its target's velocity (within BRANCH_MATCH_TOL_M_S;
