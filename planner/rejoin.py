@@ -1,27 +1,9 @@
 """Rejoining the distance band from far outside it: a guidance plan, not the SCA.
 
-The SCA-MPC of the paper starts inside the band and keeps it. Far outside it (after a
-re-engagement, a long track dropout, a pilot's excursion) the real-time planner, one SCA
-iteration per slot from the shifted previous plan, chases the target at top speed and
-overshoots: the point-mass model brakes at the full acceleration bound (2 m/s^2), while
-a low-drag fixed wing at constant height brakes at its drag, a few tenths of a m/s^2
-(measured on the simulator: 29.5 -> 22.7 m/s in 16 s, 0.43 m/s^2, ArduPlane's TECS
-holding height). A daemon flight of 2026-12-16 re-engaged 78 m from the target, caught
-up at 30 m/s, passed it and stayed 100-300 m off, turning and overshooting again.
-
-``rejoin_plan`` flies a closing-speed profile instead: the monitor aims at the nearest
-point of the band on its line of sight to the target and closes on it at a speed from
-which it can still stop at the braking b it is allowed after the airspeed loop's lag
-(``closing_speed_m_s``), so it arrives with the target's velocity and never needs more
-braking than b. A daemon replans it from the previous plan's state while the aircraft
-follows that plan (within a wider tolerance than the SCA's): planned from the measured
-state every slot, the plan's speed ratchets up with every bias of the airspeed loop (a run
-of 2026-12-16 went to 30 m/s and flew past the target). The plan obeys the
-acceleration ball, the speed range, the climb and dive limits and the altitude range
-(planner/warmstart.py's limiter and guard), and its deceleration along the flight path
-never exceeds b. ``RejoinGate`` decides when the planner rejoins
-(outside the band by ``enter_m``) and when the SCA takes over again (within ``exit_m`` of
-the band at a relative speed under ``exit_speed_m_s``).
+``rejoin_plan`` closes on the nearest band point at a speed from which the monitor can
+still stop at the braking it is allowed after the airspeed loop's lag; ``RejoinGate``
+decides when it takes over from the SCA and hands back. Why a point-mass SCA overshoots
+here: docs/daemon.md, *Timing*.
 """
 
 from __future__ import annotations
