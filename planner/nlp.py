@@ -1,27 +1,10 @@
 """A direct NLP planner for one slot: the exact problem (12) with the objective of (19),
-solved by a Newton-type interior-point method through CasADi (fatrop, its
-structure-exploiting Riccati solver, or IPOPT as the checked reference).
+solved through CasADi by fatrop (a structure-exploiting interior point) or by IPOPT, the
+checked reference. The formulation and its scaling: docs/model.md, *The exact-problem
+planner*; the measurements: docs/bench.md, *The NLP planner on fatrop*.
 
-Stage k = 0..L-1 has the state x_k = (q_k - q_0, v_k, e_k, c_k) and the control
-u_k = (a_k, p_k, s_k): position relative to the start, velocity, battery energy above
-the reserve (kJ), the reserve slack (kJ, constant along the horizon), acceleration,
-the power epigraph p_k >= F V(v_k, a_k), p_k >= 0 (``power_mode = "clip"``; ``signed``
-drops p >= 0, ``abs`` adds p >= -F V) and the distance-band slack of q_{k+1}. The
-dynamics (1a)-(1b) are the stage transitions; the speed range, climb and dive limits,
-the acceleration ball, the altitude range and the band are stage constraints on
-(x_k, u_k) through q_{k+1}, v_{k+1}. The objective is the one ``planner.slotscore``
-scores: delta sum p_k - delta sum f_k + penalties - the terminal kinetic credit, with
-the exact power and harvest. No convexification: the NLP is the slot's problem itself,
-so its local optima are the ones SCA converges to (or better ones).
-
-The variables and constraints are declared strictly in stage order (x_0, u_0, x_1, ...,
-x_L), so fatrop's structure detection finds L + 1 stages. fatrop scales nothing, so the
-program is scaled here: the power epigraph is in units of P_SCALE_W and fatrop's
-objective is multiplied by ``objective_scale`` (docs/bench.md, "The NLP planner on
-fatrop": unscaled, it stalled at its iteration cap on every slot).
-
-Only the fixed-wing airframe is modelled. CasADi is an optional dependency
-(``pip install shadowwing[nlp]``); importing this module without it raises ImportError.
+CasADi is an optional dependency (``pip install shadowwing[nlp]``); importing this module
+without it raises ImportError.
 """
 
 from __future__ import annotations
@@ -54,14 +37,9 @@ class NlpOptions:
     # 1e-6 there stalls at the iteration cap on a third of the slots, docs/bench.md)
     tol: float = 1e-4
     max_iter: int = 300
-    # fatrop does not scale the problem: the objective's gradient reaches 2e4 (the reserve
-    # slack's 20 J/J on kJ states), so an absolute tol of 1e-6 is never met and it stalls
-    # at its iteration cap. Scaled by 1e-3 the largest gradient entries are O(10)
-    # (IPOPT scales its own objective by the gradient; it is given the objective unscaled).
-    # 1e-2 (with tol 1e-3) makes the barrier relatively smaller: a quarter fewer
-    # iterations per warm slot and a closer plan per slot, but whole missions end worse
-    # (paper-linear +4.3 % above the IPOPT reference instead of 5 % below), the trade of
-    # a small initial barrier (docs/bench.md, 2026-12-17); so 1e-3 stays.
+    # fatrop scales nothing and the objective's gradient reaches 2e4, so unscaled it stalls
+    # at its iteration cap (IPOPT scales its own and gets it unscaled). 1e-2 gives closer
+    # plans per slot but worse whole missions (docs/bench.md, objective scaled by 1e-2).
     objective_scale: float = 1e-3
     # compile the program's functions to C (CasADi's JIT through the system's C
     # compiler) whenever the solver is built, i.e. on the first solve after
