@@ -1,50 +1,7 @@
-"""Fault injection for the simulator: a schedule (pure description) and the hooks'
-logic that the target publisher, the MAVLink endpoint and the sim loop call.
-
-A schedule is a list of ``Fault(kind, at_s, for_s, params)``. Times are seconds of sim
-time after the schedule's *anchor*: ``start`` (the sim started) or ``command-mode``
-(the autopilot first entered GUIDED / OFFBOARD, i.e. the companion engaged: what a
-closed-loop test wants, since the daemon's start-up takes a variable time).
-
-Spelled on the command line (``shadowwing sim --fault SPEC``, repeatable)::
-
-    KIND@AT[+FOR][:key=value,key=value]
-    track-dropout@10+6          no track published for 6 s, 10 s after the anchor
-    mavlink-loss@20+5:prob=0.3  30 % of MAVLink frames lost, both directions
-    mode-change@30:mode=FBWA    the pilot selects FBWA (an instant fault)
-
-or as a fault file (TOML or JSON, read by the CLI: sim_bridge reads no files)::
-
-    anchor = "command-mode"
-    seed = 1
-    [[fault]]
-    kind = "track-dropout"
-    at_s = 10
-    for_s = 6
-
-Kinds (``FAULT_KINDS``: parameter defaults; ``instant`` kinds ignore ``for_s``):
-
-=================== ============================================================
-track-dropout       no track is published
-track-delay         every track published ``delay_s`` late (its stamp unchanged)
-track-jitter        every track delayed by U(0, ``jitter_s``): they arrive reordered
-track-reorder       tracks held and published in reverse order, ``window`` at a time
-track-teleport      the target's position jumps ``offset_m`` east
-track-overspeed     the reported velocity and the position run at ``speed_m_s``
-zenoh-peer-loss     the target's Zenoh session is closed, then reopened
-mavlink-cut         nothing in, nothing out on every MAVLink link
-mavlink-loss        each frame (both directions) lost with probability ``prob``
-mavlink-corrupt     each outgoing frame has one byte flipped with probability
-                    ``prob`` (the receiver's CRC check fails) and ``garbage_hz``
-                    bursts of random bytes are written between frames
-mode-change         instant: the autopilot changes to ``mode`` (pilot takeover)
-gps-glitch          the reported own position is offset ``offset_m`` north
-battery-sag         instant: the battery drops to ``remaining`` of its capacity
-=================== ============================================================
-
-``FaultInjector`` is the running side: thread-safe (the target publisher has its own
-thread), seeded (the same schedule and seed give the same losses), and it counts what
-it did (``counts()``) and logs every fault's start and end (``events``).
+"""Fault injection for the simulator: a schedule (pure description, parsed from
+``KIND@AT[+FOR][:key=value,...]`` specs or a fault file's mapping) and ``FaultInjector``,
+the logic that the target publisher, the MAVLink endpoint and the sim loop call. The
+kinds, anchors and spec syntax: docs/reliability.md, *Fault injection*.
 """
 
 from __future__ import annotations
