@@ -1,26 +1,8 @@
 """The engagement state machine: when the daemon may command the aircraft. Pure.
 
-States (published in the status as ``state``)::
-
-    idle -> ready -> planning -> engaged <-> fallback
-      any of ready / planning / engaged / fallback -> disengaged
-
-* ``idle``: something needed is missing (MAVLink link, a fresh track, airborne, or a
-  mode the daemon may command in: GUIDED / OFFBOARD, or permission to request it).
-* ``ready``: all present, not enabled yet (``auto_engage`` or an engage command).
-* ``planning``: enabled; the cold-start SCA runs (``cold_start_budget_s``, 1 s by
-  default) before any command.
-* ``engaged``: commanding from the current plan.
-* ``fallback``: the track is stale or the solver is failing: the last valid plan is
-  flown for ``fallback_hold_s``, then a standoff loiter about the last prediction.
-  A fresh track and a good plan bring it back to ``engaged``.
-* ``disengaged``: stopped commanding, because the pilot or the autopilot left the
-  command mode (never fought back), a disengage command, a projected battery-reserve
-  breach, or a lost link. Only an explicit engage command leaves it (``auto_engage``
-  covers the first engagement only: it never overrides a pilot's take-over).
-
 ``EngagementMachine.step(inputs)`` returns a ``Decision``: the new state, whether to
-command now, whether to request the command mode, the reserve action, and why.
+command now, whether to request the command mode, the reserve action, and why. The
+states and their transitions: docs/daemon.md, *Engagement*.
 """
 
 from __future__ import annotations

@@ -1,27 +1,9 @@
 """Plausibility gate for incoming target tracks: pure, no I/O, no clock of its own.
 
-``TrackGate.admit(payload, now_s)`` decodes one Zenoh sample (``wire.tracks``) and
-checks it; ``TrackGate.check(track, now_s)`` checks an already decoded track. ``now_s``
-is the receive time on the wall clock the track stamps use (Unix seconds, or the
-simulator's mission-rate clock). Checks, in order, each with its reject reason:
-
-1. ``decode_error``: not UTF-8, not JSON (``NaN`` / ``Infinity`` literals included), not
-   an object, too large; ``schema``: violates ``wire/schemas/track.schema.json``.
-2. ``wrong_target``: ``target_id`` is not the configured one.
-3. ``range``: a non-finite number, latitude/longitude out of range, altitude outside
-   [min_alt_m, max_alt_m], a negative ``pos_sigma_m``.
-4. ``future``: stamp more than ``max_future_s`` ahead of ``now_s`` (clock skew);
-   ``too_old``: ``now_s - stamp`` more than ``max_age_s``.
-5. ``stale_or_reordered``: stamp not strictly newer than the last accepted one.
-6. ``speed``: reported velocity magnitude above ``max_speed_m_s``, or the implied
-   speed from the last accepted fix above it. The implied-speed test allows the
-   fixes' own noise: distance <= max_speed_m_s * dt + position_slack_m +
-   3 * hypot(sigma_last, sigma_new). It is skipped when the last accepted fix is more
-   than ``speed_reference_s`` older than the new one, so a target that really moved
-   (or a source that restarted) is re-acquired instead of being rejected forever.
-
-Only accepted tracks move the monotonic and speed references. Not thread-safe: the
-caller (``zenoh_io``) serialises calls.
+``TrackGate.admit(payload, now_s)`` decodes and checks one Zenoh sample,
+``TrackGate.check(track, now_s)`` an already decoded track; every reject has a reason.
+The checks in order: docs/daemon.md, *The track gate*. Not thread-safe: the caller
+(``zenoh_io``) serialises calls.
 """
 
 from __future__ import annotations
