@@ -1,19 +1,8 @@
 """The daemon's telemetry wire formats: status, plan and operator commands over Zenoh.
 
-Pure (no zenoh). Key expressions, all under ``shadowwing/``:
-
-* ``shadowwing/tracks/<target_id>`` tracks in (``wire.tracks``, re-exported as ``track_key``)
-* ``shadowwing/<vehicle_id>/status`` status out, 5 Hz (``status.schema.json``)
-* ``shadowwing/<vehicle_id>/plan`` plan out, once per new plan (``plan.schema.json``)
-* ``shadowwing/<vehicle_id>/config`` queryable: the running config as JSON
-* ``shadowwing/<vehicle_id>/cmd`` operator commands in (``command.schema.json``)
-
-Every payload is compact UTF-8 JSON validated against its draft 2020-12 schema in
-``wire/schemas/`` on both encode and decode; anything malformed raises ``TelemetryError``
-naming the field (``invalid status (limits/sources): ...``). JSON has no NaN: the
-encoders turn every non-finite float into ``null`` (a field that may not be null then
-fails validation and names itself) and serialise with ``allow_nan=False``; the decoders
-refuse the ``NaN`` / ``Infinity`` literals Python's json would otherwise accept.
+Pure (no zenoh). Every payload is compact UTF-8 JSON validated against its schema in
+``wire/schemas/`` on encode and decode; malformed input raises ``TelemetryError``
+naming the field. The keys and the NaN rule: docs/daemon.md, *Telemetry*.
 """
 
 from __future__ import annotations
