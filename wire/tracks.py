@@ -1,17 +1,9 @@
 """The track wire format: JSON payloads on the Zenoh key ``shadowwing/tracks/<target_id>``.
 
-Pure (no zenoh): the simulated target encodes with ``encode_track`` and the daemon
-decodes with ``decode_track``. Both validate against ``wire/schemas/track.schema.json``
-(draft 2020-12), loaded once through importlib.resources and compiled into one
-validator. Any malformed payload raises ``TrackError`` and nothing else.
-
-Beyond the schema, decoding rejects payloads larger than ``MAX_PAYLOAD_BYTES``, bytes
-that are not UTF-8, NaN/Infinity (not JSON, though Python's json accepts them) and
-numbers that overflow to infinity (``1e400``).
-
-Versioning (docs/formats.md): ``encode_track`` writes ``schema_version`` =
-``TRACK_SCHEMA_VERSION``; a payload without it is version 1; a payload of any version
-this decoder does not know is rejected with a ``TrackSchemaError`` naming the version.
+Pure (no zenoh): the simulated target encodes with ``encode_track``, the daemon decodes
+with ``decode_track``; both validate against ``wire/schemas/track.schema.json``, and any
+malformed payload raises ``TrackError``. What decoding rejects beyond the schema, and
+the versioning: docs/formats.md.
 """
 
 from __future__ import annotations
