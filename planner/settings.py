@@ -1,13 +1,13 @@
 """Settings dataclasses: every physical parameter and planner knob, one frozen
-dataclass per section, with the paper's Tables I-II as defaults.
+dataclass per TOML section, with the paper's Tables I-II as defaults.
 
 Frame convention for the whole ``planner`` package: the paper's local frame,
 x east, y north, z up, metres, about a home origin.
 
-``from_mapping`` builds a section from a plain dict (a TOML table): every value is
-checked against its field's annotated type (bool, int, float, str, an enum, a tuple,
-``X | None``), non-finite numbers are rejected, and unknown keys and out-of-range
-values raise ``SettingsError`` with one line naming ``section.key``.
+Each field is declared with ``planner.keys.key``: its default, one-line doc and range
+or choices, once; scenario files and the daemon's config both load these sections
+with ``from_mapping`` (``planner.keys.build``), and the key tables in docs/ are
+generated from the same declarations. Cross-key rules are in ``__post_init__``.
 
 Unit suffixes (one convention for every name in a file the project reads or writes:
 TOML scenarios, summary.json, trajectory.csv, bench JSON, the wire schemas): the unit
@@ -21,53 +21,15 @@ the right spelling.
 
 from __future__ import annotations
 
-import dataclasses
 import enum
-import math
-import types
-import typing
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import ClassVar
 
+# SettingsError and file_key are re-exported: callers import them from here
+from planner.keys import SettingsError, build, check_fields, file_key, key, show  # noqa: F401
 
-class SettingsError(ValueError):
-    """A configuration value is missing, unknown or out of range; names the key."""
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def _positive(section: str, **values: float) -> None:
-    for key, value in values.items():
-        if not (_is_number(value) and math.isfinite(value) and value > 0):
-            raise SettingsError(f"{section}.{key} must be a finite number > 0, got {value!r}")
-
-
-def _unit_interval(section: str, **values: float) -> None:
-    for key, value in values.items():
-        if not (_is_number(value) and 0 < value < 1):
-            raise SettingsError(f"{section}.{key} must be in (0, 1), got {value!r}")
-
-
-def _finite(section: str, obj: Any) -> None:
-    """Every float field of the dataclass ``obj`` is a finite number (NaN passes every
-    comparison, so range checks alone would let it through)."""
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if isinstance(value, float) and not math.isfinite(value):
-            raise SettingsError(f"{section}.{file_key(f.name)} must be a finite number, "
-                                f"got {value!r}")
-
-
-def _choice(section: str, key: str, enum_cls: type[enum.Enum], value: Any) -> Any:
-    """``value`` as a member of ``enum_cls`` (a member or its string value)."""
-    try:
-        return enum_cls(value)
-    except ValueError:
-        raise SettingsError(
-            f"{section}.{key} must be one of {', '.join(repr(m.value) for m in enum_cls)}, "
-            f"got {value!r}") from None
+from_mapping = build
+"""Build a section from a TOML table: ``from_mapping(PlannerSettings, table, "planner")``."""
 
 
 class Airframe(enum.StrEnum):
@@ -124,63 +86,60 @@ POWER_MODES = tuple(m.value for m in PowerMode)
 LOAD_FACTOR_BOUNDS = tuple(b.value for b in LoadFactorBound)
 SOLAR_BOUNDS = tuple(b.value for b in SolarBound)
 
-# unit symbols written upper case in file keys (SI: J, W); every other token is as is
-_UPPER_UNITS = {"j": "J", "w": "W"}
-
-
-def file_key(name: str) -> str:
-    """The key of attribute ``name`` in a file (SI symbol case: ``capacity_j`` ->
-    ``capacity_J``, ``irradiance_w_m2`` -> ``irradiance_W_m2``)."""
-    return "_".join(_UPPER_UNITS.get(token, token) for token in name.split("_"))
-
 
 @dataclass(frozen=True)
 class FixedWingSettings:
     """Fixed-wing monitor airframe, Table I."""
 
-    mass_kg: float = 4.0
-    c1_kg_m: float = 9.26e-4  # parasitic drag coefficient, D = c1 V^2 + ...
-    c2_kg_m3_s4: float = 2050.0  # induced drag coefficient, ... + c2 kappa^2 / V^2
-    gravity_m_s2: float = 9.8
-    v_min_m_s: float = 4.0
-    v_max_m_s: float = 30.0
-    a_max_m_s2: float = 4.0
-    sin_climb_max: float = 0.7  # vartheta of (1f): v_z <= vartheta ||v||
-    sin_dive_max: float = 0.7  # the paper bounds ascent only; a real airframe limits dives too
-    bank_max_deg: float = 55.0  # used by the simulator's guidance, not by the planner
+    SECTION: ClassVar[str] = "fixed_wing"
+    mass_kg: float = key(4.0, "monitor mass m, kg", gt=0)
+    c1_kg_m: float = key(9.26e-4, "parasitic drag coefficient c1 (D = c1 V^2 + ...), kg/m",
+                         gt=0)
+    c2_kg_m3_s4: float = key(2050.0, "induced drag coefficient c2 (... + c2 kappa^2 / V^2), "
+                             "kg m^3/s^4", gt=0)
+    gravity_m_s2: float = key(9.8, "gravity g, m/s^2", gt=0)
+    v_min_m_s: float = key(4.0, "lowest planned speed v_min, m/s (the daemon uses the "
+                           "tighter of this and the autopilot's minimum airspeed)", gt=0)
+    v_max_m_s: float = key(30.0, "highest planned speed v_max, m/s", gt=0)
+    a_max_m_s2: float = key(4.0, "largest planned acceleration a_max, m/s^2", gt=0)
+    sin_climb_max: float = key(0.7, "sine of the steepest climb (vartheta of (1f): "
+                               "v_z <= vartheta |v|)", gt=0, lt=1)
+    # the paper bounds ascent only; a real airframe limits dives too
+    sin_dive_max: float = key(0.7, "sine of the steepest dive", gt=0, lt=1)
+    bank_max_deg: float = key(55.0, "bank angle limit, deg, of the daemon's commands and "
+                              "the simulator's guidance (the planner does not use it)",
+                              gt=0, lt=90)
 
     def __post_init__(self) -> None:
-        s = "fixed_wing"
-        _finite(s, self)
-        _positive(s, mass_kg=self.mass_kg, c1_kg_m=self.c1_kg_m,
-                  c2_kg_m3_s4=self.c2_kg_m3_s4, gravity_m_s2=self.gravity_m_s2,
-                  v_min_m_s=self.v_min_m_s, v_max_m_s=self.v_max_m_s,
-                  a_max_m_s2=self.a_max_m_s2, bank_max_deg=self.bank_max_deg)
-        _unit_interval(s, sin_climb_max=self.sin_climb_max, sin_dive_max=self.sin_dive_max)
+        check_fields(self)
         if self.v_min_m_s >= self.v_max_m_s:
-            raise SettingsError(f"{s}.v_min_m_s must be below {s}.v_max_m_s")
+            raise SettingsError("fixed_wing.v_min_m_s",
+                                f"must be below fixed_wing.v_max_m_s ({self.v_max_m_s:g}), "
+                                f"got {show(self.v_min_m_s)}")
 
 
 @dataclass(frozen=True)
 class RotaryWingSettings:
     """Rotary-wing monitor of the paper's comparison, (20)-(21) and Table II."""
 
-    mass_kg: float = 4.0  # Table II "weight 4 kg": the vertical term uses m g
-    gravity_m_s2: float = 9.8
-    blade_profile_power_w: float = 3.4  # P0
-    tip_speed_m_s: float = 60.0  # U_tip
-    induced_power_w: float = 118.0  # P1
-    induced_velocity_m_s: float = 5.4  # v0
-    rotor_solidity: float = 0.05  # s
-    disc_area_m2: float = 0.5  # A
-    air_density_kg_m3: float = 1.225  # rho
-    fuselage_drag_ratio: float = 0.3  # d_f
-    v_max_m_s: float = 30.0
-    a_max_m_s2: float = 4.0
+    SECTION: ClassVar[str] = "rotary_wing"
+    mass_kg: float = key(4.0, "Table II's weight as a mass, kg (the vertical power is "
+                         "m g dz/dt)", gt=0)
+    gravity_m_s2: float = key(9.8, "gravity g, m/s^2", gt=0)
+    blade_profile_power_w: float = key(3.4, "blade profile power P0, W", gt=0)
+    tip_speed_m_s: float = key(60.0, "rotor tip speed U_tip, m/s", gt=0)
+    induced_power_w: float = key(118.0, "induced power in hover P1, W", gt=0)
+    induced_velocity_m_s: float = key(5.4, "mean rotor induced velocity in hover v0, m/s",
+                                      gt=0)
+    rotor_solidity: float = key(0.05, "rotor solidity s", gt=0)
+    disc_area_m2: float = key(0.5, "rotor disc area A, m^2", gt=0)
+    air_density_kg_m3: float = key(1.225, "air density rho, kg/m^3", gt=0)
+    fuselage_drag_ratio: float = key(0.3, "fuselage drag ratio d_f", gt=0)
+    v_max_m_s: float = key(30.0, "highest speed, m/s", gt=0)
+    a_max_m_s2: float = key(4.0, "largest acceleration, m/s^2", gt=0)
 
     def __post_init__(self) -> None:
-        _positive("rotary_wing", **{file_key(f.name): getattr(self, f.name)
-                                    for f in dataclasses.fields(self)})
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -188,135 +147,130 @@ class SolarSettings:
     """Solar harvest model (5) and its linear lower bound. (5) is a function of the
     altitude above mean sea level; the home's altitude is ``VehicleModel.home_alt_m``."""
 
-    efficiency: float = 0.4  # eta
-    panel_area_m2: float = 0.5  # S
-    irradiance_w_m2: float = 1367.0  # P_i
-    extinction: float = 0.8978  # alpha
-    bound: SolarBound = SolarBound.TANGENT
-    paper_c3_w_m: float = 0.0097
-    paper_c4_w: float = 165.83
-    enabled: bool = True  # False: no harvesting (the "W/O EH" curves)
+    SECTION: ClassVar[str] = "solar"
+    efficiency: float = key(0.4, "panel efficiency eta", gt=0, lt=1)
+    panel_area_m2: float = key(0.5, "panel area S, m^2", gt=0)
+    irradiance_w_m2: float = key(1367.0, "solar irradiance P_i above the atmosphere, W/m^2",
+                                 gt=0)
+    extinction: float = key(0.8978, "atmospheric extinction alpha", gt=0)
+    bound: SolarBound = key(SolarBound.TANGENT, "linear harvest bound: tangent (a lower "
+                            "bound derived from (5)) or paper (Table I's c3 z + c4, above (5))")
+    paper_c3_w_m: float = key(0.0097, "Table I's linear harvest slope c3, W/m (bound = paper)")
+    paper_c4_w: float = key(165.83, "Table I's linear harvest offset c4, W (bound = paper)")
+    enabled: bool = key(True, "harvest solar energy at all (false: the \"W/O EH\" curves)")
 
     def __post_init__(self) -> None:
-        _finite("solar", self)
-        _positive("solar", panel_area_m2=self.panel_area_m2,
-                  irradiance_W_m2=self.irradiance_w_m2, extinction=self.extinction)
-        _unit_interval("solar", efficiency=self.efficiency)
-        object.__setattr__(self, "bound", _choice("solar", "bound", SolarBound, self.bound))
+        check_fields(self)
 
 
 @dataclass(frozen=True)
 class BatterySettings:
     """Battery: E0 and the consumable fraction eta0; the reserve is (1 - eta0) E0."""
 
-    capacity_j: float = 4000.0  # E0
-    consumable_fraction: float = 0.5  # eta0
+    SECTION: ClassVar[str] = "battery"
+    capacity_j: float = key(4000.0, "battery energy E0 the planner budgets, J", gt=0)
+    consumable_fraction: float = key(0.5, "consumable share eta0; the reserve is "
+                                     "(1 - eta0) E0", gt=0, lt=1)
 
     def __post_init__(self) -> None:
-        _finite("battery", self)
-        _positive("battery", capacity_J=self.capacity_j)
-        _unit_interval("battery", consumable_fraction=self.consumable_fraction)
+        check_fields(self)
 
     @property
     def reserve_j(self) -> float:
         return (1.0 - self.consumable_fraction) * self.capacity_j
 
 
+def _check_rejoin_enter(value: float) -> str | None:
+    if 0 < value <= 5.0:
+        return ("must be 0 (off) or above 5 m (the distance beyond the band at which the "
+                f"SCA takes over again), got {show(value)}")
+    return None
+
+
 @dataclass(frozen=True)
 class PlannerSettings:
-    """The SCA-MPC: horizon, weights, bounds of the tailing problem, solver knobs."""
+    """The SCA-MPC: horizon, weights, bounds of the tailing problem, solver knobs.
 
-    slot_s: float = 0.2  # delta
-    horizon: int = 100  # L
-    mu_horizontal: float = 0.4  # mu1
-    mu_vertical: float = 0.6  # mu2
-    d_min_m: float = 3.0
-    d_max_m: float = 20.0
-    z_min_m: float = 101.0  # z_l; must be above the target altitude H
-    z_max_m: float = 400.0  # ceiling; also the top of the solar bound's validity range
-    power_mode: PowerMode = PowerMode.CLIP
-    load_factor_bound: LoadFactorBound = LoadFactorBound.PROJECTION
-    # "sca": Algorithm 1 (the paper's); "nlp": the exact per-slot problem by a Newton-type
-    # NLP solver (planner/nlp.py, CasADi: the optional dependency shadowwing[nlp])
-    method: str = "sca"
-    # SCA (Algorithm 1)
-    sca_tol: float = 1e-4  # relative objective change that ends the SCA loop
-    # Real-time iteration: one SCA iteration per slot from the shifted previous plan
-    # (the cold start converges; see planner/mpc.py and docs/bench.md)
-    sca_max_iter: int = 1
-    # Elastic constraints: penalty per metre of distance-band slack, per joule of
-    # reserve slack (in objective units, J). Large: slack is a last resort.
-    slack_penalty_dist_per_m: float = 200.0
-    slack_penalty_energy_per_j: float = 20.0
-    # Forecast uncertainty: the distance band is tightened by margin_sigmas * sigma_k
-    # of the predicted target position, capped at margin_max_m.
-    margin_sigmas: float = 2.0
-    margin_max_m: float = 4.0
-    # Manoeuvring targets (planner/reachable.py): the robust band for leads up to
-    # robust_lead_s, and the target's limits that the "reach" band assumes.
-    robust_band: RobustBand = RobustBand.OFF
-    robust_lead_s: float = 3.0
-    target_accel_max_m_s2: float = 5.0
-    target_speed_max_m_s: float = 15.0
-    # Credit the kinetic energy left at the horizon's end (an MPC terminal cost;
-    # without it every plan brakes at its end to "spend" its kinetic energy).
-    terminal_kinetic_credit: bool = True
-    # Rejoining the band from far outside it (planner/rejoin.py): beyond d_max +
-    # rejoin_enter_m the plan is a guidance law that closes at most at
-    # rejoin_closing_max_m_s and brakes at most at rejoin_brake_m_s2 (a low-drag fixed wing
-    # cannot brake at a_max); 0 = off (the SCA chases the target itself). Fixed wing only.
-    rejoin_enter_m: float = 30.0
-    rejoin_brake_m_s2: float = 0.3
-    rejoin_closing_max_m_s: float = 10.0
-    # Solver
-    solver_tol: float = 1e-6
-    time_budget_s: float | None = 0.15  # anytime mode: stop SCA when spent (None = no deadline)
+    A new knob is one more field here: ``name: type = key(default, "doc", ge=...)``;
+    both loaders and both key references pick it up."""
+
+    SECTION: ClassVar[str] = "planner"
+    slot_s: float = key(0.2, "slot length delta, s: the control loop's period", gt=0, le=5)
+    horizon: int = key(100, "planning horizon L, slots", ge=2, le=2000)
+    mu_horizontal: float = key(0.4, "disguise weight mu1 of (3): weight of the squared "
+                               "horizontal distance", ge=0)
+    mu_vertical: float = key(0.6, "disguise weight mu2 of (3): weight of the squared "
+                             "altitude change per slot", ge=0)
+    d_min_m: float = key(3.0, "distance band lower edge, m: the 3-D monitor-target "
+                         "distance is never below it", gt=0)
+    d_max_m: float = key(20.0, "distance band upper edge, m: never above it", gt=0)
+    z_min_m: float = key(101.0, "lowest planned height above home z_l, m; above the "
+                         "target's altitude")
+    z_max_m: float = key(400.0, "highest planned height above home, m (also the top of the "
+                         "solar bound's validity range)")
+    power_mode: PowerMode = key(PowerMode.CLIP, "how F V counts: clip = max(0, F V), "
+                                "abs = |F| V (the paper's (8)), signed = F V")
+    load_factor_bound: LoadFactorBound = key(
+        LoadFactorBound.PROJECTION, "convex load-factor bound of the surrogate power: "
+        "projection (a true upper bound) or paper (the paper's (9), not a bound)")
+    method: str = key("sca", "sca = Algorithm 1 (the paper's SCA); nlp = the exact per-slot "
+                      "problem by CasADi + fatrop (pip install shadowwing[nlp]; docs/bench.md: "
+                      "its p95 latency is above the slot budget on 2 cores)",
+                      choices=("sca", "nlp"))
+    sca_tol: float = key(1e-4, "relative objective change that ends the SCA loop", gt=0)
+    # real-time iteration: the cold start converges; see planner/mpc.py and docs/bench.md
+    sca_max_iter: int = key(1, "SCA iterations per slot; 1 = real-time iteration from the "
+                            "shifted previous plan (the experiments use 15, as the paper)",
+                            ge=1)
+    # elastic constraints, in objective units (J): large, slack is a last resort
+    slack_penalty_dist_per_m: float = key(200.0, "objective penalty per metre of "
+                                          "distance-band slack, J/m", gt=0)
+    slack_penalty_energy_per_j: float = key(20.0, "objective penalty per joule of reserve "
+                                            "slack, J/J", gt=0)
+    margin_sigmas: float = key(2.0, "distance band tightened by this many standard "
+                               "deviations of the forecast target position", ge=0)
+    margin_max_m: float = key(4.0, "cap of that tightening, m", ge=0)
+    robust_band: RobustBand = key(RobustBand.OFF, "band against a manoeuvring target "
+                                  "(docs/manoeuvres.md): off = about the mean forecast, "
+                                  "reach = tightened by the target's reachable set, trail = "
+                                  "held behind the target, contingency = branch plans for a "
+                                  "turn, reversal or stop must keep the band")
+    robust_lead_s: float = key(3.0, "how far into the horizon the robust band applies, s",
+                               gt=0)
+    target_accel_max_m_s2: float = key(5.0, "the target's largest acceleration (reach), "
+                                       "m/s^2", gt=0)
+    target_speed_max_m_s: float = key(15.0, "the target's largest speed (reach), m/s", gt=0)
+    # an MPC terminal cost: without it every plan brakes at its end to "spend" its
+    # kinetic energy
+    terminal_kinetic_credit: bool = key(True, "credit the kinetic energy left at the "
+                                        "horizon end")
+    # a low-drag fixed wing cannot brake at a_max; fixed wing only (planner/rejoin.py)
+    rejoin_enter_m: float = key(30.0, "beyond d_max by this much the plan is the rejoin "
+                                "guidance (docs/daemon.md), not the SCA, until back within "
+                                "5 m of the band at under 3 m/s relative; 0 = off",
+                                ge=0, le=10000, check=_check_rejoin_enter,
+                                allowed_doc="0 or > 5 and <= 10000")
+    rejoin_brake_m_s2: float = key(0.3, "the rejoin plan's largest deceleration along the "
+                                   "flight path, m/s^2 (a low-drag fixed wing brakes at its "
+                                   "drag)", gt=0, le=20)
+    rejoin_closing_max_m_s: float = key(10.0, "the rejoin plan's fastest approach relative "
+                                        "to the target, m/s", gt=0, le=100)
+    solver_tol: float = key(1e-6, "convex solver tolerance", gt=0)
+    time_budget_s: float | None = key(0.15, "anytime budget per slot, s: the SCA's best "
+                                      "iterate when spent, never a late plan; 0 or unset = "
+                                      "no deadline", ge=0)
 
     def __post_init__(self) -> None:
+        check_fields(self)
         s = "planner"
-        _finite(s, self)
-        _positive(s, slot_s=self.slot_s, d_min_m=self.d_min_m, d_max_m=self.d_max_m,
-                  sca_tol=self.sca_tol, solver_tol=self.solver_tol,
-                  slack_penalty_dist_per_m=self.slack_penalty_dist_per_m,
-                  slack_penalty_energy_per_J=self.slack_penalty_energy_per_j)
-        for key in ("horizon", "sca_max_iter"):
-            if isinstance(getattr(self, key), bool):
-                raise SettingsError(f"{s}.{key} must be an integer, got {getattr(self, key)!r}")
-        if not (isinstance(self.horizon, int) and self.horizon >= 2):
-            raise SettingsError(f"{s}.horizon must be an integer >= 2, got {self.horizon!r}")
-        if not (isinstance(self.sca_max_iter, int) and self.sca_max_iter >= 1):
-            raise SettingsError(f"{s}.sca_max_iter must be an integer >= 1")
-        if self.method not in ("sca", "nlp"):
-            raise SettingsError(f"{s}.method must be 'sca' or 'nlp', got {self.method!r}")
-        if self.mu_horizontal < 0 or self.mu_vertical < 0:
-            raise SettingsError(f"{s}.mu_horizontal and {s}.mu_vertical must be >= 0")
         if self.d_min_m >= self.d_max_m:
-            raise SettingsError(f"{s}.d_min_m must be below {s}.d_max_m")
+            raise SettingsError(f"{s}.d_min_m", f"must be below {s}.d_max_m "
+                                f"({self.d_max_m:g}), got {show(self.d_min_m)}")
         if self.z_min_m >= self.z_max_m:
-            raise SettingsError(f"{s}.z_min_m must be below {s}.z_max_m")
-        object.__setattr__(self, "power_mode",
-                           _choice(s, "power_mode", PowerMode, self.power_mode))
-        object.__setattr__(self, "load_factor_bound",
-                           _choice(s, "load_factor_bound", LoadFactorBound,
-                                   self.load_factor_bound))
-        if self.margin_sigmas < 0 or self.margin_max_m < 0:
-            raise SettingsError(f"{s}.margin_sigmas and {s}.margin_max_m must be >= 0")
-        object.__setattr__(self, "robust_band",
-                           _choice(s, "robust_band", RobustBand, self.robust_band))
-        _positive(s, robust_lead_s=self.robust_lead_s,
-                  target_accel_max_m_s2=self.target_accel_max_m_s2,
-                  target_speed_max_m_s=self.target_speed_max_m_s)
-        if self.rejoin_enter_m < 0 or 0 < self.rejoin_enter_m <= 5.0:
-            raise SettingsError(f"{s}.rejoin_enter_m must be 0 (off) or above 5 m (the "
-                                f"distance beyond the band at which the SCA takes over again)")
-        _positive(s, rejoin_brake_m_s2=self.rejoin_brake_m_s2,
-                  rejoin_closing_max_m_s=self.rejoin_closing_max_m_s)
+            raise SettingsError(f"{s}.z_min_m", f"must be below {s}.z_max_m "
+                                f"({self.z_max_m:g}), got {show(self.z_min_m)}")
         if self.time_budget_s == 0:  # TOML has no null: 0 means "no deadline"
             object.__setattr__(self, "time_budget_s", None)
-        if self.time_budget_s is not None and not (
-                _is_number(self.time_budget_s) and math.isfinite(self.time_budget_s)
-                and self.time_budget_s > 0):
-            raise SettingsError(f"{s}.time_budget_s must be > 0 (seconds) or 0 (no deadline)")
 
 
 @dataclass(frozen=True)
@@ -334,120 +288,11 @@ class VehicleModel:
     home_alt_m: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (_is_number(self.home_alt_m) and -500.0 <= self.home_alt_m <= 9000.0):
-            raise SettingsError(f"home.alt_m must be a home altitude above mean sea level "
-                                f"in [-500, 9000] m, got {self.home_alt_m!r}")
-
-
-T = TypeVar("T")
-
-
-def _type_name(hint: Any) -> str:
-    if isinstance(hint, type) and issubclass(hint, enum.Enum):
-        return "one of " + ", ".join(repr(m.value) for m in hint)
-    names = {bool: "true or false", int: "an integer", float: "a finite number",
-             str: "a string"}
-    if hint in names:
-        return names[hint]
-    if typing.get_origin(hint) is tuple:
-        return "an array"
-    return str(hint)
-
-
-def _convert(where: str, value: Any, hint: Any) -> Any:
-    """``value`` checked against the annotation ``hint``, converted to its Python type
-    (int -> float for float fields, str -> enum member, list -> tuple)."""
-    origin = typing.get_origin(hint)
-    if origin in (typing.Union, types.UnionType):
-        options = [h for h in typing.get_args(hint) if h is not type(None)]
-        if value is None and len(options) < len(typing.get_args(hint)):
-            return None
-        errors = []
-        for option in options:
-            try:
-                return _convert(where, value, option)
-            except SettingsError as exc:
-                errors.append(exc)
-        if len(errors) == 1:
-            raise errors[0]
-        raise SettingsError(f"{where} must be {' or '.join(_type_name(o) for o in options)}, "
-                            f"got {value!r}")
-    if origin is tuple:
-        args = typing.get_args(hint)
-        if not isinstance(value, list | tuple):
-            raise SettingsError(f"{where} must be an array, got {value!r}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(f"{where}[{i}]", v, args[0]) for i, v in enumerate(value))
-        if len(args) != len(value):
-            raise SettingsError(f"{where} must have {len(args)} elements, got {value!r}")
-        return tuple(_convert(f"{where}[{i}]", v, a)
-                     for i, (v, a) in enumerate(zip(value, args, strict=True)))
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise SettingsError(f"{where} must be true or false, got {value!r}")
-        return value
-    if hint is int:
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise SettingsError(f"{where} must be an integer, got {value!r}")
-        return value
-    if hint is float:
-        if not _is_number(value):
-            raise SettingsError(f"{where} must be a finite number, got {value!r}")
-        number = float(value)
-        if not math.isfinite(number):
-            raise SettingsError(f"{where} must be a finite number, got {value!r}")
-        return number
-    if hint is str:
-        if not isinstance(value, str):
-            raise SettingsError(f"{where} must be a string, got {value!r}")
-        return value
-    if isinstance(hint, type) and issubclass(hint, enum.Enum):
-        if isinstance(value, hint):
-            return value
-        if not isinstance(value, str):
-            raise SettingsError(f"{where} must be {_type_name(hint)}, got {value!r}")
-        try:
-            return hint(value)
-        except ValueError:
-            raise SettingsError(f"{where} must be {_type_name(hint)}, got {value!r}") from None
-    raise TypeError(f"from_mapping cannot check the annotation {hint!r} of {where}")
-
-
-def from_mapping(cls: type[T], data: Any, section: str) -> T:
-    """Build settings ``cls`` from a mapping (a TOML table) whose keys are the fields'
-    ``file_key`` names. Every value is checked against its field's annotation (also
-    for fields whose default is None or a factory); errors are one line naming
-    ``section.key``."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise SettingsError(f"[{section}] must be a table, got {data!r}")
-    hints = typing.get_type_hints(cls)
-    by_key = {file_key(f.name): f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    wrong_case = {k.lower(): k for k in by_key if k != k.lower()}
-    kwargs: dict[str, Any] = {}
-    unknown = []
-    for key, value in data.items():
-        if not isinstance(key, str) or key not in by_key:
-            right = wrong_case.get(str(key).lower())
-            if right is not None:
-                raise SettingsError(
-                    f"{section}.{key}: unit suffixes are written as SI symbols (J, W upper "
-                    f"case); write {right}")
-            unknown.append(str(key))
-            continue
-        name = by_key[key]
-        kwargs[name] = _convert(f"{section}.{key}", value, hints[name])
-    if unknown:
-        raise SettingsError(
-            f"unknown key(s) in [{section}]: {', '.join(sorted(unknown))}; "
-            f"allowed: {', '.join(sorted(by_key))}")
-    try:
-        return cls(**kwargs)
-    except SettingsError:
-        raise
-    except (TypeError, ValueError) as exc:
-        raise SettingsError(f"[{section}]: {exc}") from exc
+        value = self.home_alt_m
+        if not (isinstance(value, int | float) and not isinstance(value, bool)
+                and -500.0 <= value <= 9000.0):
+            raise SettingsError("home.alt_m", f"must be a home altitude above mean sea level "
+                                f"in -500..9000 m, got {show(value)}")
 
 
 class ForecastKind(enum.StrEnum):
@@ -463,6 +308,13 @@ class ForecastKind(enum.StrEnum):
 FORECAST_KINDS = tuple(k.value for k in ForecastKind)
 
 
+def check_confirm_outliers(value: int) -> str | None:
+    """0 (off) or at least 2: one outlier alone must never re-initialise the filter."""
+    if value == 1:
+        return "must be 0 (off) or at least 2 (1 would trust every bad fix), got 1"
+    return None
+
+
 @dataclass(frozen=True)
 class ForecastSettings:
     """How the planner-only mission forecasts the target over the horizon.
@@ -474,25 +326,24 @@ class ForecastSettings:
     seconds and eps ~ N(0, noise_sigma_m^2). ``perfect``: the truth (offline scheme).
     """
 
-    kind: ForecastKind = ForecastKind.IMM
-    measurement_sigma_m: float = 0.5
-    noise_sigma_m: float = 0.5
-    max_outliers: int = 5  # imm / cv-kalman: consecutive gated-out fixes before a re-init
-    # imm / cv-kalman: re-init already at this many consecutive outliers growing the same
-    # way (a manoeuvre; planner/predictor.py FilterTuning); 0 = off
-    confirm_outliers: int = 2
+    SECTION: ClassVar[str] = "forecast"
+    kind: ForecastKind = key(ForecastKind.IMM, "how the target is forecast: imm or "
+                             "cv-kalman filter noisy measurements, truth-noise = truth + "
+                             "N(0, noise_sigma_m^2), growing-noise = truth + 0.5 t eps "
+                             "(Fig. 13), perfect = the truth")
+    measurement_sigma_m: float = key(0.5, "imm / cv-kalman: 1-sigma position measurement "
+                                     "noise, m", ge=0)
+    noise_sigma_m: float = key(0.5, "truth-noise / growing-noise: sigma of the forecast "
+                               "error eps, m", ge=0)
+    max_outliers: int = key(5, "imm / cv-kalman: consecutive fixes outside the filter's "
+                            "gate before it re-initialises on the fix (1: a slot after a "
+                            "sharp turn)", ge=1, le=100)
+    # planner/predictor.py FilterTuning
+    confirm_outliers: int = key(2, "imm / cv-kalman: re-initialise already at this many "
+                                "consecutive outliers whose innovations grow the same way "
+                                "(a turn or a stop; a lone bad fix is still ignored); 0 = off",
+                                ge=0, le=100, check=check_confirm_outliers,
+                                allowed_doc="0 or 2..100")
 
     def __post_init__(self) -> None:
-        _finite("forecast", self)
-        object.__setattr__(self, "kind", _choice("forecast", "kind", ForecastKind, self.kind))
-        if self.measurement_sigma_m < 0 or self.noise_sigma_m < 0:
-            raise SettingsError("forecast.measurement_sigma_m and forecast.noise_sigma_m "
-                                "must be >= 0")
-        if (not isinstance(self.max_outliers, int) or isinstance(self.max_outliers, bool)
-                or not 1 <= self.max_outliers <= 100):
-            raise SettingsError(f"forecast.max_outliers must be an integer in 1..100, "
-                                f"got {self.max_outliers!r}")
-        if (not isinstance(self.confirm_outliers, int) or isinstance(self.confirm_outliers, bool)
-                or self.confirm_outliers == 1 or not 0 <= self.confirm_outliers <= 100):
-            raise SettingsError(f"forecast.confirm_outliers must be 0 (off) or an integer in "
-                                f"2..100, got {self.confirm_outliers!r}")
+        check_fields(self)

@@ -8,48 +8,54 @@ The paper's b_x = 9 t, b_y = 0 is ``linear`` with speed 9 m/s, heading 90.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from planner.settings import SettingsError
+from planner.keys import SettingsError, check_fields, key, show
 
 TARGET_KINDS = ("linear", "sinusoid", "random", "waypoints")
 
 
 @dataclass(frozen=True)
 class TargetSpec:
-    kind: str = "linear"
-    speed_m_s: float = 9.0
-    heading_deg: float = 90.0
-    altitude_m: float = 100.0  # H
-    start_x_m: float = 0.0
-    start_y_m: float = 0.0
-    amplitude_m: float = 10.0  # sinusoid: lateral amplitude
-    period_s: float = 10.0  # sinusoid: period of the lateral oscillation
-    turn_rate_sigma_deg_s: float = 8.0  # random: stationary std of the turn rate
-    turn_rate_tau_s: float = 3.0  # random: correlation time of the turn rate
-    max_turn_rate_deg_s: float = 20.0  # random: hard bound on the turn rate
-    waypoints: tuple[tuple[float, ...], ...] = field(default_factory=tuple)  # ((x, y[, z]), ...)
-    loop: bool = False  # waypoints: start over after the last one
-    pause_s: float = 0.0  # waypoints: hover this long at each waypoint (stop and go)
-    seed: int = 0
+    """The ``[target]`` table: how the true target flies."""
+
+    SECTION: ClassVar[str] = "target"
+    kind: str = key("linear", "target motion: linear, sinusoid (weaving), random "
+                    "(random turns) or waypoints", choices=TARGET_KINDS)
+    speed_m_s: float = key(9.0, "target ground speed, m/s", ge=0)
+    heading_deg: float = key(90.0, "compass heading, deg clockwise from north (90 = east "
+                             "= +x)")
+    altitude_m: float = key(100.0, "target altitude H, m")
+    start_x_m: float = key(0.0, "target start east, m")
+    start_y_m: float = key(0.0, "target start north, m")
+    amplitude_m: float = key(10.0, "sinusoid: lateral amplitude, m")
+    period_s: float = key(10.0, "sinusoid: period of the lateral oscillation, s",
+                          allowed_doc="> 0 (sinusoid)")
+    turn_rate_sigma_deg_s: float = key(8.0, "random: stationary std of the turn rate, deg/s")
+    turn_rate_tau_s: float = key(3.0, "random: correlation time of the turn rate, s")
+    max_turn_rate_deg_s: float = key(20.0, "random: hard bound on the turn rate, deg/s")
+    waypoints: tuple[tuple[float, ...], ...] = key(
+        factory=tuple, doc="waypoints: the points flown to in turn, m",
+        allowed_doc="[x_m, y_m] or [x_m, y_m, z_m] points, at least one (waypoints)")
+    loop: bool = key(False, "waypoints: start over after the last one")
+    pause_s: float = key(0.0, "waypoints: hover this long at each waypoint (stop and go), s",
+                         ge=0)
+    seed: int = key(0, "random: seed of the turn-rate process")
 
     def __post_init__(self) -> None:
-        if self.kind not in TARGET_KINDS:
-            raise SettingsError(f"target.kind must be one of {TARGET_KINDS}, got {self.kind!r}")
-        if not (math.isfinite(self.speed_m_s) and self.speed_m_s >= 0):
-            raise SettingsError("target.speed_m_s must be >= 0")
-        if not (math.isfinite(self.pause_s) and self.pause_s >= 0):
-            raise SettingsError("target.pause_s must be a finite number >= 0")
+        check_fields(self)
         if self.kind == "sinusoid" and not self.period_s > 0:
-            raise SettingsError("target.period_s must be > 0")
+            raise SettingsError("target.period_s", f"must be > 0 for a sinusoid, "
+                                f"got {show(self.period_s)}")
         if self.kind == "waypoints":
             if len(self.waypoints) < 1:
-                raise SettingsError("target.waypoints needs at least one [x_m, y_m] point")
+                raise SettingsError("target.waypoints", "needs at least one [x_m, y_m] point")
             for i, wp in enumerate(self.waypoints):
-                if len(wp) not in (2, 3) or not all(math.isfinite(c) for c in wp):
-                    raise SettingsError(f"target.waypoints[{i}] must be [x_m, y_m] or "
+                if len(wp) not in (2, 3):
+                    raise SettingsError("target.waypoints", f"[{i}] must be [x_m, y_m] or "
                                         f"[x_m, y_m, z_m] of finite numbers")
 
 

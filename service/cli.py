@@ -209,7 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log-json", action="store_true", help="log JSON lines")
 
     check = sub.add_parser("check-config", help="validate a daemon config; exit 2 on error")
-    check.add_argument("file")
+    check.add_argument("file", nargs="?", help="the daemon TOML config")
+    check.add_argument("--explain", action="store_true",
+                       help="print every config key (type, default, allowed values, meaning) "
+                            "as docs/deploy.md lists them, then check FILE if given")
 
     demo = sub.add_parser("demo", help="the built-in simulator flown end to end through the "
                                        "daemon over loopback MAVLink and Zenoh")
@@ -290,9 +293,15 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         return runner.main(args, scenario)
     if args.command == "check-config":
-        from service.daemon.config import check_config_main
+        from service.daemon.config import check_config_main, explain
 
-        return check_config_main(args.file)
+        if args.explain:
+            print(explain(), end="")
+        elif args.file is None:
+            print("shadowwing check-config: error: give a config FILE, or --explain (see "
+                  "shadowwing check-config --help)", file=sys.stderr)
+            return 2
+        return 0 if args.file is None else check_config_main(args.file)
     if args.command == "run":
         from service.daemon.config import ConfigError, check_paths, load_config
 

@@ -383,3 +383,15 @@ def test_dataclasses_are_frozen():
     cfg = DaemonConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.mavlink.baud = 9600  # type: ignore[misc]
+
+
+def test_check_config_explain_prints_the_key_reference(capsys):
+    from service import cli
+
+    assert cli.main(["check-config", "--explain"]) == 0
+    out, err = capsys.readouterr()
+    assert out == explain() and err == ""
+    assert "### [planner]" in out and "| `horizon` | integer | `100` | in 2..2000 |" in out
+    assert cli.main(["check-config"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and "--explain" in err

@@ -5,10 +5,11 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 from importlib import resources
+from pathlib import Path
 
 import pytest
 
-from planner.scenarios import MonitorStart, ScenarioHome
+from planner.scenarios import MonitorStart, ScenarioHome, key_reference
 from planner.settings import (
     BatterySettings,
     FixedWingSettings,
@@ -19,7 +20,15 @@ from planner.settings import (
     file_key,
 )
 from planner.targets import TargetSpec
-from service.scenario_files import ScenarioError, builtin_names, load_scenario
+from service.daemon.config import ConfigError, config_from_mapping
+from service.scenario_files import (
+    ScenarioError,
+    builtin_names,
+    load_scenario,
+    scenario_from_document,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
 
 SECTIONS = {"planner": PlannerSettings, "fixed_wing": FixedWingSettings,
             "solar": SolarSettings, "battery": BatterySettings,
@@ -180,3 +189,45 @@ def test_forecast_max_outliers_is_checked_and_reaches_the_missions_filter(tmp_pa
     with pytest.raises(Built):
         next(mission.closed_loop(scenario, planner=None, slots=1))
     assert seen["tuning"].max_outliers == 2
+
+
+def test_scenarios_md_key_reference_is_generated_from_the_code():
+    text = (ROOT / "docs" / "scenarios.md").read_text(encoding="utf-8")
+    begin, end = "<!-- scenario-keys:begin -->\n", "<!-- scenario-keys:end -->"
+    assert begin in text and end in text
+    embedded = text.split(begin, 1)[1].split(end, 1)[0]
+    assert embedded.strip() == key_reference().strip(), (
+        "docs/scenarios.md's key reference is out of date; regenerate it with\n  python -c "
+        "'from planner.scenarios import key_reference; print(key_reference())'")
+    for section, cls in SECTIONS.items():
+        table = embedded.split(f"### [{section}]\n", 1)[1].split("### [", 1)[0]
+        for f in dataclasses.fields(cls):
+            assert f"| `{file_key(f.name)}` |" in table, (section, f.name)
+
+
+@pytest.mark.parametrize("table", [
+    {"planner": {"horizon": 1}},
+    {"planner": {"horizon": 3000}},
+    {"planner": {"horizon": 10.0}},
+    {"planner": {"d_min_m": 30.0}},
+    {"planner": {"rejoin_enter_m": 3.0}},
+    {"planner": {"method": "ipopt"}},
+    {"planner": {"slack_penalty_energy_per_j": 1.0}},
+    {"planner": {"margin_sigmas": float("nan")}},
+    {"fixed_wing": {"bank_max_deg": 90}},
+    {"fixed_wing": {"v_min_m_s": 40.0}},
+    {"solar": {"bound": "chord"}},
+    {"battery": {"consumable_fraction": True}},
+    {"battery": {"capacity_Wh": 5.0}},
+])
+def test_a_shared_table_fails_alike_in_a_scenario_and_a_daemon_config(table):
+    """One loader behind both files: the same [planner] / [fixed_wing] / [solar] /
+    [battery] table is refused by both with the same `section.key: reason`."""
+    with pytest.raises(ScenarioError) as scenario_err:
+        scenario_from_document(table, "s.toml")
+    with pytest.raises(ConfigError) as config_err:
+        config_from_mapping(table, "d.toml")
+    reason = str(config_err.value).removeprefix("d.toml: ")
+    assert str(scenario_err.value) == f"s.toml: {reason}"
+    section, key = next(iter(table.items()))
+    assert config_err.value.key == f"{section}.{next(iter(key))}"

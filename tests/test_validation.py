@@ -89,7 +89,7 @@ def _load(doc: dict) -> Scenario:
     ("planner", "horizon", 100.0, "planner.horizon"),
     ("target", "heading_deg", math.nan, "target.heading_deg"),
     ("target", "speed_m_s", math.inf, "target.speed_m_s"),
-    ("target", "waypoints", [[0.0, "a"]], "target.waypoints[0][1]"),
+    ("target", "waypoints", [[0.0, "a"]], "target.waypoints: [0][1]"),
     ("target", "waypoints", 5, "target.waypoints"),
     ("home", "alt_m", math.nan, "home.alt_m"),
     ("home", "alt_m", 1e5, "home.alt_m"),
