@@ -8,6 +8,7 @@ import copy
 import enum
 import json
 import math
+import pickle
 import re
 import tomllib
 import types
@@ -17,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from planner.scenarios import Scenario
+from planner.scenarios import MonitorStart, Scenario
 from planner.settings import (
     PlannerSettings,
     PowerMode,
@@ -26,6 +27,7 @@ from planner.settings import (
     VehicleModel,
     file_key,
 )
+from planner.targets import TargetSpec
 from service import cli
 from service.scenario_files import ScenarioError, load_scenario_text, scenario_from_document
 
@@ -133,6 +135,25 @@ def test_direct_construction_rejects_nan():
         VehicleModel(home_alt_m=math.nan)
     with pytest.raises(SettingsError, match="efficiency"):
         SolarSettings(efficiency=math.nan)
+
+
+def test_sections_built_from_code_are_checked_with_the_file_rules():
+    """check_fields applies each key's declared type and range to a section built in
+    code, with the same one-line `section.key: reason` a file gets."""
+    with pytest.raises(SettingsError) as info:
+        MonitorStart(battery_j=-1.0)
+    assert str(info.value) == "start.battery_J: must be >= 0, got -1.0"
+    assert (info.value.key, info.value.reason) == ("start.battery_J", "must be >= 0, got -1.0")
+    with pytest.raises(SettingsError, match=r"^target\.kind: must be one of linear, "):
+        TargetSpec(kind="zigzag")
+    with pytest.raises(SettingsError, match=r"^planner\.horizon: must be an integer, got 1\.5"):
+        PlannerSettings(horizon=1.5)
+    assert PlannerSettings(slot_s=1).slot_s == 1.0 and isinstance(PlannerSettings(slot_s=1)
+                                                                  .slot_s, float)
+    assert PlannerSettings(power_mode="abs").power_mode is PowerMode.ABS
+    # the errors survive a process boundary (the planner worker's)
+    err = pickle.loads(pickle.dumps(SettingsError("planner.horizon", "must be in 2..2000")))
+    assert str(err) == "planner.horizon: must be in 2..2000"
 
 
 # ---- the property: load, or one line naming a key ---------------------------------------
