@@ -49,7 +49,7 @@ class NlpOptions:
     # the planner's start without a previous plan (planner/mpc.py): "sca" = the SCA
     # converged, then the NLP warm from its plan (the better of both; 6-7 s at L = 100);
     # "nlp" = ``cold_solve`` from constant velocity (under 1 s, but it can end in a worse
-    # local optimum: +2.7 % on the slot of tests/test_mpc.py)
+    # local optimum: +2.7 % on the slot of tests/unit/test_mpc.py)
     cold_start: str = "sca"
     cold_mu_init: float = 1e-1
     cold_max_iter: int = 1000

@@ -1,27 +1,29 @@
-"""Suite-wide collection rules.
+"""Suite-wide collection rules: a test's kind is its folder.
 
-The default suite runs on two pytest-xdist workers (``-n 2 --dist loadgroup`` in
-pyproject.toml). Every module that flies processes on loopback in real time (daemon,
-simulator, Zenoh router, MAVLink peers) is one xdist group, so those flights run one at
-a time on one worker, as they did before; the planner's computations run beside them on
-the other worker.
+- ``unit/``: in-process tests and short command-line runs, no network;
+- ``loopback/``: processes talking MAVLink or Zenoh on 127.0.0.1;
+- ``flights/``: real-time flights of the daemon against the simulator.
+
+Each test is marked with its kind (``-m unit``, ``-m "not flights"``). The default suite
+runs on two pytest-xdist workers (``-n 2 --dist loadgroup``, pyproject.toml); loopback
+and flight tests are one xdist group, so they run one at a time beside the unit tests.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
-# processes on loopback with timing that matters (flights, MAVLink and Zenoh peers), and
-# test_console's experiments, whose pool takes both cores
-REAL_TIME_MODULES = frozenset({
-    "test_console", "test_daemon_e2e", "test_daemon_mavlink", "test_daemon_zenoh",
-    "test_dashboard", "test_demo", "test_demo_signals", "test_mavlink2", "test_reliability",
-    "test_security",
-    "test_sim_fidelity_wire", "test_sim_mavlink", "test_systemd", "test_target_zenoh",
-})
+KINDS = ("unit", "loopback", "flights")
+REAL_TIME_KINDS = ("loopback", "flights")
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.module.__name__ in REAL_TIME_MODULES:
+        kind = Path(str(item.fspath)).parent.name
+        if kind not in KINDS:
+            raise pytest.UsageError(f"{item.nodeid}: tests live in tests/{{{','.join(KINDS)}}}/")
+        item.add_marker(getattr(pytest.mark, kind))
+        if kind in REAL_TIME_KINDS:
             item.add_marker(pytest.mark.xdist_group("real-time"))

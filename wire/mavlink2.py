@@ -37,7 +37,7 @@ class RescanningMAVLink(mavlink.MAVLink):
     The CRC (with CRC_EXTRA) still decides what is a frame.
 
     Through the simulator's ``mavlink-corrupt`` fault it reads about 90 % of the frames
-    where pymavlink's parser reads about 75 % (docs/bench.md; tests/test_mavlink2.py).
+    where pymavlink's parser reads about 75 % (docs/bench.md; tests/loopback/test_mavlink2.py).
     """
 
     def _plausible_header(self, i: int) -> bool:

@@ -3,7 +3,7 @@
 The MAVLink edges import pymavlink and could read these from it; the simulator's
 autopilot (sim_bridge/autopilot.py) is pure by design and does not, so the numbers live
 here once, spelt exactly as in message_definitions/v1.0/common.xml and ardupilotmega.xml.
-tests/test_mavlink_ids.py checks every name below against pymavlink's generated dialect
+tests/unit/test_mavlink_ids.py checks every name below against pymavlink's generated dialect
 (``pymavlink.dialects.v20.ardupilotmega``), so a typo or a renumbering fails there.
 """
 

@@ -129,7 +129,7 @@ def _stuck_slot():
     from planner.types import MonitorState, Plan, TargetForecast
     from service.scenario_files import load_scenario
 
-    d = np.load(Path(__file__).parent / "data" / "stuck_slot.npz")
+    d = np.load(Path(__file__).resolve().parents[1] / "data" / "stuck_slot.npz")
     sc = load_scenario("manoeuvre-stop-go")
     st = dataclasses.replace(sc.planner, time_budget_s=None)
     state = MonitorState(t_s=float(d["t"]), position_m=d["q"], velocity_m_s=d["v"],

@@ -35,7 +35,7 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # CI (.ci/run) installs Chromium and sets this: there a missing browser fails the page
 # tests instead of skipping them
 REQUIRE_BROWSER = "SHADOWWING_REQUIRE_BROWSER"
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def free_port() -> int:

@@ -17,7 +17,7 @@ import pytest
 from service.daemon.record import FlightRecord
 from service.export import CHANNELS, ExportError, export, metrics
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 T0 = 1.8e9
 SLOTS = 40
 

@@ -26,7 +26,7 @@ from planner.targets import TargetTrajectory
 from planner.taylor import cube_tangent, distance_tangent, evaluate, norm_tangent
 from planner.types import MonitorState, PlanStatus, TargetForecast
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 vec = st.lists(st.floats(-40.0, 40.0), min_size=3, max_size=3).map(np.array)
 
 
@@ -326,7 +326,8 @@ def test_planner_and_mission_book_harvest_above_sea_level(monkeypatch, home_alt_
     assert summary["harvested_J"] == pytest.approx(float(np.sum(log.harvest_w)) * log.slot_s)
 
 
-if __name__ == "__main__":  # regenerate the stored run: python tests/test_planner.py
+# regenerate the stored run: PYTHONPATH=tests python tests/unit/test_planner.py
+if __name__ == "__main__":
     log = regression_run()
     DATA.mkdir(exist_ok=True)
     (DATA / "regression_short.json").write_text(json.dumps({

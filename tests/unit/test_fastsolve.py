@@ -229,7 +229,7 @@ def _conic_program(path):
     import clarabel
     import scipy.sparse as sp
 
-    data = np.load(Path(__file__).parent / "data" / path)
+    data = np.load(Path(__file__).resolve().parents[1] / "data" / path)
     m, n = (int(x) for x in data["shape"])
     a = sp.csc_matrix((data["a_vals"], data["a_indices"], data["a_indptr"]), shape=(m, n))
     cones = []

@@ -25,15 +25,15 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 
 import pytest  # noqa: E402
-from loopback import wait_until  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
+from support.loopback import wait_until  # noqa: E402
 
 from service.daemon.mavlink import MavlinkIO  # noqa: E402
 from sim_bridge.runner import SimOptions, run_sim  # noqa: E402
 from wire.telemetry import cmd_key, encode_command  # noqa: E402
 from wire.tracks import encode_track, track_key  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 mav = mavutil.mavlink
 KEY = bytes(range(100, 132))
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import psutil
 import pytest
-from loopback import child_env, wait_until
+from support.loopback import child_env, wait_until
 
 EXIT_TIMEOUT_S = 30.0  # the demo's own stop: 5 s per child at most, then SIGKILL
 

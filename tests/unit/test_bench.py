@@ -12,7 +12,7 @@ import pytest
 
 from service import bench, cli
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "bench.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "bench.md"
 
 
 def documented_schema() -> dict:

@@ -28,7 +28,7 @@ from service.scenario_files import (
     scenario_from_document,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 SECTIONS = {"planner": PlannerSettings, "fixed_wing": FixedWingSettings,
             "solar": SolarSettings, "battery": BatterySettings,

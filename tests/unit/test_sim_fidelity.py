@@ -6,7 +6,7 @@ our own reconstructions from the table's one-line descriptions (the real followe
 gains are not recorded), driven against the small-UAV preset, default parameters,
 airborne start in GUIDED, in-process and in sim time (no wall clock). The followers
 see the aircraft as the real ones did, through its 4 Hz position stream (``Rig.seen``),
-and the distance is measured from that (tests/test_sim_fidelity_wire.py runs the same
+and the distance is measured from that (tests/flights/test_sim_fidelity_wire.py runs the same
 over the wire against `shadowwing sim`).
 
 Acceptance per the issue: median and p95 within 30 % or 3 m of the real value,
@@ -19,10 +19,15 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from support.fidelity import (  # noqa: E402
+    ALT_M,
+    SETTLE_S,
+    Target,
+    within,
+)
 
 from sim_bridge import autopilot as apm
 from sim_bridge.airframes import airframe
@@ -31,8 +36,6 @@ from sim_bridge.plant import FixedWingPlant, PlantSettings
 
 DT = 0.05  # autopilot loop, s
 HOME_ALT_AMSL_M = 584.0  # ArduPilot SITL's default home (CMAC)
-ALT_M = 100.0
-SETTLE_S = 30.0
 STREAM_HZ = 4.0  # MAVProxy's default streamrate (see Rig)
 G = 9.80665
 # The ArduPlane SITL defaults the real numbers were measured with (ArduPlane's
@@ -42,36 +45,6 @@ SITL_DEFAULTS = {"AIRSPEED_MIN": 10.0, "AIRSPEED_CRUISE": 22.0, "AIRSPEED_MAX": 
                  "PTCH_LIM_MIN_DEG": -20.0}
 
 
-# -- the target --------------------------------------------------------------------
-@dataclass
-class Target:
-    """Synthetic target: north at ``speed``, straight or weaving +-30 deg every 20 s."""
-
-    speed_m_s: float
-    weave: bool
-    east_m: float = 0.0
-    north_m: float = 0.0
-    t_s: float = 0.0
-
-    def heading(self, t_s: float) -> float:
-        if not self.weave:
-            return 0.0
-        return math.radians(30.0) * math.sin(2 * math.pi * t_s / 20.0)
-
-    def turn_rate(self, t_s: float) -> float:
-        if not self.weave:
-            return 0.0
-        return math.radians(30.0) * 2 * math.pi / 20.0 * math.cos(2 * math.pi * t_s / 20.0)
-
-    def velocity(self) -> tuple[float, float]:
-        h = self.heading(self.t_s)
-        return self.speed_m_s * math.sin(h), self.speed_m_s * math.cos(h)
-
-    def advance(self, dt: float) -> None:
-        h = self.heading(self.t_s + 0.5 * dt)  # midpoint rule
-        self.east_m += dt * self.speed_m_s * math.sin(h)
-        self.north_m += dt * self.speed_m_s * math.cos(h)
-        self.t_s += dt
 
 
 # -- the rig: autopilot + plant in sim time ----------------------------------------
@@ -278,8 +251,6 @@ def _case_id(case) -> str:
     return f"{name}-{'weave' if weave else 'straight'}-{speed}"
 
 
-def within(sim: float, real: float) -> bool:
-    return abs(sim - real) <= max(0.3 * abs(real), 3.0)
 
 
 _RESULTS: dict[tuple[str, int, bool, float], tuple[float, float]] = {}
@@ -410,7 +381,7 @@ def fidelity_table(measure_s: float = 120.0) -> list[tuple[str, str, float, floa
     return out
 
 
-if __name__ == "__main__":  # python tests/test_sim_fidelity.py [measure_s]
+if __name__ == "__main__":  # PYTHONPATH=tests python tests/unit/test_sim_fidelity.py [measure_s]
     import sys
 
     span = float(sys.argv[1]) if len(sys.argv) > 1 else 120.0

@@ -15,7 +15,7 @@ import pytest
 import planner
 from planner.types import PlanStatus
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "library_example.py"
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "library_example.py"
 EXTRAS = ("matplotlib", "tqdm", "aiohttp")  # what a flight computer's install goes without
 POOLS = ("multiprocessing.pool", "concurrent.futures.process")  # the experiments' runner
 

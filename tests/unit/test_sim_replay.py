@@ -11,7 +11,7 @@ import pytest
 
 from sim_bridge import replay
 
-DATA = Path(__file__).parent / "data" / "arduplane-sitl"
+DATA = Path(__file__).resolve().parents[1] / "data" / "arduplane-sitl"
 TRACES = sorted(DATA.glob("sitl-*.csv"))
 
 

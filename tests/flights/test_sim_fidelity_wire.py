@@ -1,4 +1,4 @@
-"""The fidelity check of tests/test_sim_fidelity.py over the wire: `shadowwing sim` as a
+"""The fidelity check of tests/unit/test_sim_fidelity.py over the wire: `shadowwing sim` as a
 process, a pymavlink follower of our own on loopback, wall-clock time.
 
 The in-process check steps the autopilot and the plant in sim time; this one runs the
@@ -23,10 +23,10 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from loopback import ROOT  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
-from test_sim_fidelity import ALT_M, SETTLE_S, Target, within  # noqa: E402
-from test_sim_mavlink import SimProcess, free_port, gcs_link, local_of  # noqa: E402
+from support.fidelity import ALT_M, SETTLE_S, Target, within  # noqa: E402
+from support.loopback import ROOT  # noqa: E402
+from support.sim_link import SimProcess, free_port, gcs_link, local_of  # noqa: E402
 
 G = 9.80665
 K1, K2 = 0.04, 0.4  # the cross-track law of test_sim_fidelity.follower_attitude
@@ -138,7 +138,8 @@ def test_attitude_law_over_the_wire_120s(tmp_path, weave):
     _check(tmp_path, weave, 120.0)
 
 
-if __name__ == "__main__":  # python tests/test_sim_fidelity_wire.py [measure_s]
+# PYTHONPATH=tests python tests/flights/test_sim_fidelity_wire.py [measure_s]
+if __name__ == "__main__":
     import sys
     import tempfile
     from pathlib import Path

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from flight_checks import assert_deadline_ok
+from support.flight_checks import assert_deadline_ok
 
 DURATION_S = 20
 STRATEGY = {"ardupilot": None, "px4": None}  # the defaults the docs table chose
@@ -67,7 +67,7 @@ def test_demo_refuses_a_bad_set_and_exits(value: str, code: int, words: str,
 
 def test_deadline_allowance_is_one_percent_of_the_flights_slots() -> None:
     """The real-time flights' allowance (tests/flight_checks.py) counts from the flight."""
-    from flight_checks import deadline_allowance
+    from support.flight_checks import deadline_allowance
 
     assert [deadline_allowance(n) for n in (0, 99, 100, 303, 1000)] == [0, 0, 1, 3, 10]
     assert_deadline_ok({"slots": 303, "deadline_misses": 3})

@@ -225,6 +225,6 @@ def test_atheris_fuzzes_the_track_gate(tmp_path):
     harness.write_text(ATHERIS_HARNESS)
     proc = subprocess.run([sys.executable, str(harness), "-runs=200000", "-max_len=4200"],
                           capture_output=True, text=True, timeout=900,
-                          cwd=Path(__file__).resolve().parents[1])
+                          cwd=Path(__file__).resolve().parents[2])
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Done 200000 runs" in proc.stderr, proc.stderr[-2000:]

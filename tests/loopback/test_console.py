@@ -4,7 +4,7 @@ script (not ``python -m``), and ``shadowwing experiments --quick`` with its outp
 Measured 2026-12-15 on 2 shared cores (AMD EPYC, other jobs running):
 ``shadowwing experiments --quick --out DIR`` took 99.7 s wall, 225 MB peak RSS
 (``/usr/bin/time -v``). That run is the slow test below; the default suite runs the
-same command path in-process with tiny mission sizes (tests/test_experiments.py TINY: 1 s
+same command path in-process with tiny mission sizes (tests/unit/test_experiments.py TINY: 1 s
 missions, the manoeuvre built-ins at L = 8).
 """
 
@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 
 import pytest
-from test_experiments import TINY
+from support.sizes import TINY
 
 from service import cli
 from service.research import experiments as ex

@@ -17,7 +17,7 @@ import pytest
 
 from service.daemon import systemd_notify as sd
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 UNIT = ROOT / "systemd" / "shadowwing.service"
 SIM_UNIT = ROOT / "systemd" / "shadowwing-sim.service"
 INSTALLED_BIN = "/opt/shadowwing/.venv/bin/shadowwing"

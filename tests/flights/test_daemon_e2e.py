@@ -23,8 +23,8 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 
 import pytest  # noqa: E402
-from loopback import child_env, wait_until  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
+from support.loopback import child_env, wait_until  # noqa: E402
 
 from service.daemon.record import read_record  # noqa: E402
 from service.demo import (  # noqa: E402

@@ -179,7 +179,7 @@ def test_altitude_commands_stay_on_the_floor_with_a_rate_tecs_can_follow():
     assert below and below[0].up_m == pytest.approx(ENVELOPE.up_min_m)
     # never 0 (ArduPlane's 1000 m/s), and high enough that ArduPlane hands TECS a 5 m gap
     # in one 10 Hz update: a rate of TECS's own climb limit holds the height 2-3x worse
-    # (tests/test_sim_autopilot.py, the replay of docs/simulator.md)
+    # (tests/unit/test_sim_autopilot.py, the replay of docs/simulator.md)
     assert below[0].rate_m_s >= 50.0
     # a raised floor (the target climbed) raises the command; the ceiling bounds it
     raised = replace(ENVELOPE, up_min_m=130.0)

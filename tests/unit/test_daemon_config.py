@@ -31,7 +31,7 @@ from service.daemon.config import (
     load_config,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
 LINE = re.compile(r"^(?P<src>[^\n]+?): (?P<key>[^\s:]+): (?P<why>[^\n]+)$")
 

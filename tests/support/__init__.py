@@ -1,0 +1,1 @@
+"""Harnesses and helpers the test modules share (no test module imports another)."""
