@@ -68,3 +68,14 @@ def test_bad_trace_is_a_one_line_error(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err
     assert replay.main([str(tmp_path / "absent.csv")]) == 2
+
+
+def test_docs_show_the_tools_current_table(comparison):
+    """docs/simulator.md carries the generated table, not a typed-in one."""
+    summary, per, _ = comparison
+    doc = (Path(__file__).parent.parent / "docs" / "simulator.md").read_text()
+    begin, end = "<!-- replay-table:begin -->\n", "\n<!-- replay-table:end -->"
+    shown = doc[doc.index(begin) + len(begin): doc.index(end)]
+    assert shown == replay.markdown(summary, per), (
+        "regenerate: python -m sim_bridge.replay tests/data/arduplane-sitl/sitl-*.csv "
+        "--markdown, between the replay-table markers of docs/simulator.md")
