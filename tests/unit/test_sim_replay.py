@@ -73,7 +73,7 @@ def test_bad_trace_is_a_one_line_error(tmp_path, capsys):
 def test_docs_show_the_tools_current_table(comparison):
     """docs/simulator.md carries the generated table, not a typed-in one."""
     summary, per, _ = comparison
-    doc = (Path(__file__).parent.parent / "docs" / "simulator.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "simulator.md").read_text()
     begin, end = "<!-- replay-table:begin -->\n", "\n<!-- replay-table:end -->"
     shown = doc[doc.index(begin) + len(begin): doc.index(end)]
     assert shown == replay.markdown(summary, per), (
