@@ -261,7 +261,7 @@ class DirectSolver:
         L = self.sub.L
         accel = x[self._cols_a].reshape((L, 3), order="F")
         objective = float(c @ x + d)
-        energy = float(self.sub._dt * np.sum(x[self._cols_p]))
+        energy = float(np.sum(self.sub.stage_s * x[self._cols_p]))
         slack_d = float(np.max(np.maximum(x[self._cols_sd], 0.0)))
         slack_e = float(max(x[self._cols_se][0], 0.0)) * K_E
         wall = time.perf_counter() - t0

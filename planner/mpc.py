@@ -11,10 +11,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from planner.contingency import MANOEUVRE_SCA_ITER, ManoeuvreDetector
-from planner.problem import SubProblem
+from planner.grid import shed_grids
+from planner.problem import SubProblem, grid_supported
 from planner.rejoin import RejoinGate, RejoinTuning, rejoin_plan
 from planner.sca import ScaSolver, clip_accel, rollout
 from planner.settings import PlannerSettings, RotaryWingSettings, VehicleModel
+from planner.shedding import LoadShedder
 from planner.slotscore import band_margin_m, score_plan
 from planner.types import MonitorState, Plan, PlanResult, PlanStatus, TargetForecast
 from planner.warmstart import tracking_warm_start
@@ -65,10 +67,21 @@ class MpcPlanner:
         if self.warm_start_kind not in WARM_STARTS:
             raise ValueError(f"warm start must be one of {WARM_STARTS}, "
                              f"got {self.warm_start_kind!r}")
-        self.sub = SubProblem(settings, vehicle, airframe=airframe, rotary=rotary,
-                              horizon=self.horizon, mu=mu)
-        self.sca = ScaSolver(self.sub)
-        self.sub.prepare()  # compile now: the first slot must not pay for it
+        # one compiled subproblem per grid level: the grid in force, then the coarser
+        # ones load shedding moves to (planner/shedding.py); all compiled now, as the
+        # first slot (or the first shed slot) must not pay for it
+        uniform = settings.grid == "uniform" or not grid_supported(settings, airframe)
+        levels = settings.shed_levels if (self.method == "sca"
+                                          and grid_supported(settings, airframe)) else 0
+        self.grids = shed_grids(self.horizon, settings.slot_s, settings.grid_fine_slots,
+                                settings.grid_coarse_slots, uniform, levels)
+        self.subs = [SubProblem(settings, vehicle, airframe=airframe, rotary=rotary,
+                                horizon=self.horizon, mu=mu, grid=g) for g in self.grids]
+        self.sub = self.subs[0]
+        self.scas = [ScaSolver(sub) for sub in self.subs]
+        for sub in self.subs:
+            sub.prepare()
+        self.shedder = LoadShedder(tuple(g.stages for g in self.grids), settings)
         self.nlp = None
         if self.method == "nlp":
             if airframe != "fixed-wing":
@@ -97,6 +110,11 @@ class MpcPlanner:
     @property
     def mu(self) -> tuple[float, float]:
         return self.sub.mu
+
+    @property
+    def sca(self) -> ScaSolver:
+        """The SCA on the grid of the current load-shedding level."""
+        return self.scas[self.shedder.level]
 
     def warm_start(self, shift: int = 1, state: MonitorState | None = None,
                    forecast: TargetForecast | None = None) -> np.ndarray:
@@ -149,6 +167,7 @@ class MpcPlanner:
                 and max_iter is None:
             max_iter = max(st.sca_max_iter, MANOEUVRE_SCA_ITER)  # within the budget
         init = self.warm_start(shift, state, forecast)
+        level = self.shedder.level  # this slot's grid (the shedder may change it below)
         deadline = None
         cold = self._previous is None
         if cold:  # cold start: the slot's budget does not apply (nothing to fall back on)
@@ -180,7 +199,8 @@ class MpcPlanner:
         else:
             result = self.sca.solve(state, forecast, init, max_iter=max_iter, tol=tol,
                                     deadline_s=deadline)
-            if not cold and result.ok and result.slack_dist_m > SECOND_START_SLACK_M:
+            if (not cold and result.ok and result.slack_dist_m > SECOND_START_SLACK_M
+                    and level == 0):  # a shedding planner does not solve twice
                 result = self._second_start(state, forecast, shift, result, max_iter, tol,
                                             deadline)
         if result.status is PlanStatus.FALLBACK:
@@ -212,7 +232,15 @@ class MpcPlanner:
                 + f"plan broke a hard bound by {score.violation:.2e}: last feasible plan")
         self._previous = result.plan.accel_m_s2.copy()
         self._previous_plan = result.plan
-        return result
+        if not cold and self.method == "sca":
+            overran = (result.status is PlanStatus.DEADLINE
+                       or (result.status is PlanStatus.FALLBACK
+                           and "time budget" in result.message))
+            self.shedder.update(time.perf_counter() - t_start, overran, st.time_budget_s)
+        note = self.shedder.reason if level > 0 or self.shedder.level > 0 else ""
+        return dataclasses.replace(
+            result, grid_stages=self.grids[level].stages, shed_level=level,
+            message="; ".join(m for m in (result.message, note) if m))
 
     def _second_start(self, state: MonitorState, forecast: TargetForecast, shift: int,
                       first: PlanResult, max_iter: int | None, tol: float | None,

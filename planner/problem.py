@@ -35,8 +35,10 @@ import warnings
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sp
 
 from planner.contingency import Branches
+from planner.grid import Grid, set_graded_linearisation
 from planner.power import projection_lambda, rotary_power_w
 from planner.reachable import trail_band
 from planner.settings import PlannerSettings, RobustBand, RotaryWingSettings, VehicleModel
@@ -52,20 +54,39 @@ _CVXPY_STATUS = {
     cp.USER_LIMIT: SolveStatus.MAX_ITERATIONS,
 }
 
+def grid_supported(settings: PlannerSettings, airframe: str = "fixed-wing") -> bool:
+    """Whether the graded grid models this configuration (else the planner is uniform)."""
+    return (airframe == "fixed-wing" and settings.load_factor_bound == "projection"
+            and settings.power_mode != "abs"
+            and settings.robust_band is not RobustBand.CONTINGENCY)
+
+
 class SubProblem:
     """Problem (19) for one airframe, horizon and settings; call ``solve(lin)``."""
 
     def __init__(self, settings: PlannerSettings, vehicle: VehicleModel,
                  airframe: str = "fixed-wing", rotary: RotaryWingSettings | None = None,
-                 horizon: int | None = None, mu: tuple[float, float] | None = None) -> None:
+                 horizon: int | None = None, mu: tuple[float, float] | None = None,
+                 grid: Grid | None = None) -> None:
         self.settings = settings
         self.vehicle = vehicle
         self.airframe = airframe
         self.rotary = rotary or RotaryWingSettings()
-        self.L = L = int(horizon or settings.horizon)
+        self.slots = int(horizon or settings.horizon)  # uniform slots of the returned plan
         self.mu = mu if mu is not None else (settings.mu_horizontal, settings.mu_vertical)
         af = vehicle.airframe
         dt = settings.slot_s
+        self.grid = grid if grid is not None else Grid.uniform(self.slots, dt)
+        if self.grid.horizon != self.slots:
+            raise ValueError(f"the grid covers {self.grid.horizon} slots, not {self.slots}")
+        self.coarse = not self.grid.is_uniform
+        if self.coarse and not grid_supported(settings, airframe):
+            raise ValueError("a graded grid needs the fixed wing, the projection load-factor "
+                             "bound, power_mode clip or signed and robust_band not contingency")
+        self.L = L = self.grid.stages  # stages: decisions a_0..a_{L-1}
+        self.stage_s = self.grid.duration_s  # (L,) stage lengths, s
+        if self.coarse:  # power velocity w_k = v_k + (h_k - delta)/2 a_k, stages 1..L-1
+            self._w_coef = np.repeat(((self.stage_s[1:] - dt) / 2)[:, None], 3, axis=1)
         m = af.mass_kg if airframe == "fixed-wing" else self.rotary.mass_kg
         g = af.gravity_m_s2
         self._m, self._g, self._dt = m, g, dt
@@ -92,16 +113,23 @@ class SubProblem:
         self.zmax = P(name="zmax")
         self.sol_slope = P(name="sol_slope")
         self.sol_int = P(name="sol_int")
-        self.Fh = P((L, 2), name="fh")
-        self.Fz = P(L, name="fz")
+        nf = self.slots if self.coarse else L  # disguise terms: one per slot point
+        self.Fh = P((nf, 2), name="fh")
+        self.Fz = P(nf, name="fz")
         self.obj_const = P(name="obj_const")
         self.pconst = P(L, name="pconst")
 
         cons: list[cp.Constraint] = []
         v_prev = cp.vstack([cp.reshape(self.v0, (1, 3), order="C"), V[:-1]])  # v_0..v_{L-1}
         q_prev = cp.vstack([np.zeros((1, 3)), Q[:-1]])  # q_0..q_{L-1}
-        cons += [V == v_prev + dt * A,  # (12d)
-                 Q == q_prev + dt * v_prev + 0.5 * dt**2 * A]  # (12c)
+        if self.coarse:  # (12c)-(12d) integrated exactly over each stage's length
+            h3 = np.repeat(self.stage_s[:, None], 3, axis=1)
+            cons += [V == v_prev + cp.multiply(h3, A),
+                     Q == q_prev + cp.multiply(h3, v_prev) + cp.multiply(0.5 * h3**2, A)]
+            self._slot_points()
+        else:
+            cons += [V == v_prev + dt * A,  # (12d)
+                     Q == q_prev + dt * v_prev + 0.5 * dt**2 * A]  # (12c)
         a_max = af.a_max_m_s2 if airframe == "fixed-wing" else self.rotary.a_max_m_s2
         v_max = af.v_max_m_s if airframe == "fixed-wing" else self.rotary.v_max_m_s
         cons += [cp.norm(A, 2, axis=1) <= a_max - 0.1 * EDGE,
@@ -111,6 +139,8 @@ class SubProblem:
         cons += [cp.norm(Q - self.B, 2, axis=1) <= self.dmax + s_d,
                  cp.sum(cp.multiply(self.Nrm, Q), axis=1) - self.nb >= self.dmin - s_d,
                  Q[:, 2] >= self.zmin, Q[:, 2] <= self.zmax]
+        if self.coarse:
+            self._interior_constraints(cons, af)
         self.branches = None  # robust_band = "contingency": planner/contingency.py
         if settings.robust_band is RobustBand.CONTINGENCY:
             self.branches = Branches(self, cons, a_max, v_max)
@@ -129,15 +159,31 @@ class SubProblem:
 
         # reserve (18) as a recursion: e_k = e_{k-1} - delta (p_k - Ps_k), e_k >= -s_E
         z_prev = cp.hstack([np.zeros(1), Q[:-1, 2]])
-        harvest = self.sol_slope * z_prev + self.sol_int
         e_prev = cp.hstack([cp.reshape(self.e0, (1,), order="C"), e[:-1]])
-        cons += [e == e_prev - (dt / K_E) * (p - harvest), e >= -s_e]
+        if self.coarse:
+            # the mean altitude over the stage's slot starts (the harvest line is linear),
+            # from the stage's end state (no parameter enters: DPP)
+            n = self.grid.slots.astype(float)
+            c1 = dt * (n + 1) / 2
+            c2 = dt**2 * (n + 1) * (2 * n + 1) / 12
+            z_mean = Q[:, 2] - cp.multiply(c1, V[:, 2]) + cp.multiply(c2, A[:, 2])
+            hk = self.stage_s / K_E  # kept apart from the parameters (DPP)
+            cons += [e == e_prev - cp.multiply(hk, p) + self.sol_slope * cp.multiply(hk, z_mean)
+                     + self.sol_int * hk, e >= -s_e]
+        else:
+            harvest = self.sol_slope * z_prev + self.sol_int
+            cons += [e == e_prev - (dt / K_E) * (p - harvest), e >= -s_e]
 
         # objective (19): delta sum (P_hat - f_hat) + penalties
-        z_all = cp.hstack([np.zeros(1), Q[:, 2]])
-        f_lin = (cp.sum(cp.multiply(self.Fh, Q[:, :2]))
-                 + cp.sum(cp.multiply(self.Fz, z_all[1:] - z_all[:-1])))
-        self.energy_expr = dt * cp.sum(p)
+        if self.coarse:  # f at every slot point, from its stage's (q, v, a)
+            f_lin = (cp.sum(cp.multiply(self.Fh, self._qf[:, :2]))
+                     + cp.sum(cp.multiply(self.Fz, self._dzf)))
+            self.energy_expr = cp.sum(cp.multiply(self.stage_s, p))
+        else:
+            z_all = cp.hstack([np.zeros(1), Q[:, 2]])
+            f_lin = (cp.sum(cp.multiply(self.Fh, Q[:, :2]))
+                     + cp.sum(cp.multiply(self.Fz, z_all[1:] - z_all[:-1])))
+            self.energy_expr = dt * cp.sum(p)
         self.objective_expr = (self.energy_expr - dt * f_lin + self.obj_const
                                + settings.slack_penalty_dist_per_m * cp.sum(s_d)
                                + settings.slack_penalty_energy_per_j * K_E * s_e)
@@ -156,14 +202,60 @@ class SubProblem:
         self._direct = None
         self.time_limit_s: float | None = None  # cap of the next direct solve, s
 
+    # ---- the slot points of a graded grid ------------------------------------------
+    def _slot_points(self) -> None:
+        """Every slot point i = 1..slots as affine expressions of its stage's end state
+        and acceleration (exact: constant acceleration within a stage). From the end, not
+        the start, so that no parameter (v0) enters and the program stays DPP."""
+        gr, dt = self.grid, self._dt
+        k = gr.stage_of_slot
+        j = gr.offset_of_slot + 1  # slots of the stage flown at slot point i
+        sel = sp.csr_matrix((np.ones(self.slots), (np.arange(self.slots), k)),
+                            shape=(self.slots, self.L))
+        back = dt * (gr.slots[k] - j)  # time from slot point i to its stage's end
+        tau = np.repeat(back[:, None], 3, axis=1)
+        sv, sa = sel @ self.V, sel @ self.A
+        self._qf = sel @ self.Q - cp.multiply(tau, sv) + cp.multiply(0.5 * tau**2, sa)
+        self._vf = sv - cp.multiply(tau, sa)
+        self._dzf = dt * sv[:, 2] - cp.multiply(dt * (back + 0.5 * dt), sa[:, 2])
+        # slot points strictly inside a stage (its end is a stage point of the program)
+        self._inner = np.flatnonzero(j < gr.slots[k])
+        self._inner_sel = sel[self._inner]
+
+    def _interior_constraints(self, cons: list, af) -> None:
+        """The linear bounds at the slot points inside coarse stages: altitude, speed
+        floor, climb and dive (on the tangent Gamma1, a valid inner bound), and the band's
+        lower edge. The speed cap and the acceleration ball hold there by convexity; the
+        band's upper edge (a cone) is held at stage points only."""
+        M = self._inner.size
+        P = cp.Parameter
+        qi, vi = self._qf[self._inner], self._vf[self._inner]
+        self.Ui = P((M, 3), name="ui")
+        self.Nrm_i = P((M, 3), name="n_i")
+        self.nb_i = P(M, name="nb_i")
+        self.dmin_i = P(M, name="dmin_i")
+        g1 = cp.sum(cp.multiply(self.Ui, vi), axis=1)
+        cons += [qi[:, 2] >= self.zmin, qi[:, 2] <= self.zmax,
+                 g1 >= af.v_min_m_s + EDGE,
+                 vi[:, 2] <= (af.sin_climb_max - 0.1 * EDGE) * g1,
+                 -vi[:, 2] <= (af.sin_dive_max - 0.1 * EDGE) * g1,
+                 cp.sum(cp.multiply(self.Nrm_i, qi), axis=1) - self.nb_i
+                 >= self.dmin_i - self._inner_sel @ self.s_d]
+
     # ---- power surrogates ---------------------------------------------------------
     def _fixed_wing_power(self, cons: list, v_prev) -> cp.Expression:
         """P_hat_k of (13) with the load-factor bound and the telescoped m a.v."""
         L, dt, m, g = self.L, self._dt, self._m, self._g
         af = self.vehicle.airframe
         A, V = self.A, self.V
-        Vs = V[:-1]  # v_1..v_{L-1}: power slots 1..L-1 (slot 0 uses the known v0)
+        Vk = V[:-1]  # v_1..v_{L-1}: power slots 1..L-1 (slot 0 uses the known v0)
+        Vs = Vk
         P = cp.Parameter
+        if self.coarse:
+            # a coarse stage's power at the mean velocity of its slots' starts, the
+            # midpoint rule of the uniform grid's per-slot sum (docs/planner.md)
+            Vs = Vk + cp.multiply(self._w_coef, A[1:])
+            self.Uw = P((L - 1, 3), name="uw")  # unit vectors of that velocity's reference
         self.U = P((L, 3), name="u")  # unit vectors of v^(l)_1..v^(l)_L
         self.s0 = P(nonneg=True, name="s0")  # |v0|
         self.lin_v = P((L - 1, 3), name="lin_v")  # -m/delta v^(l)_k, k = 1..L-1
@@ -175,8 +267,12 @@ class SubProblem:
         cons += [gamma1 >= af.v_min_m_s + EDGE,  # (16a)
                  V[:, 2] <= (af.sin_climb_max - 0.1 * EDGE) * gamma1,  # (1f), (16a)
                  -V[:, 2] <= (af.sin_dive_max - 0.1 * EDGE) * gamma1,  # dive (model-notes 8)
-                 zeta[0] <= self.s0, zeta[1:] <= gamma1[:-1], zeta >= af.v_min_m_s,  # (14e)
+                 zeta[0] <= self.s0, zeta >= af.v_min_m_s,  # (14e)
                  cp.norm(Vs, 2, axis=1) <= r]
+        if self.coarse:
+            cons += [zeta[1:] <= cp.sum(cp.multiply(self.Uw, Vs), axis=1)]
+        else:
+            cons += [zeta[1:] <= gamma1[:-1]]
         extra = 0
         if self.settings.load_factor_bound == "projection":
             self.c0 = P(3, name="c0")  # g e_z - lambda_0 v0
@@ -198,11 +294,14 @@ class SubProblem:
         self.epigraph = {"zeta": zeta, "gg": gg, "r": r, "u": u, "gamma1": gamma1}  # for tests
         cons += [cp.SOC(zeta + gg, cp.hstack([2 * u, cp.reshape(zeta - gg, (L, 1), order="C")]),
                         axis=1)]
-        kin_next = (m / (2 * dt)) * cp.sum_squares(V, axis=1)  # m/(2 delta) |v_{k+1}|^2
+        if self.coarse:  # m/(2 h_k) |v_{k+1}|^2
+            kin_next = cp.multiply(m / (2 * self.stage_s), cp.sum_squares(V, axis=1))
+        else:
+            kin_next = (m / (2 * dt)) * cp.sum_squares(V, axis=1)  # m/(2 delta) |v_{k+1}|^2
         lin_a = cp.sum(cp.multiply(self.lin_a, A), axis=1)  # tangent of -m delta/2 |a_k|^2
         rest = cp.hstack([np.zeros(1),
                           af.c1_kg_m * 1000.0 * cp.power(r / 10.0, 3) + m * g * Vs[:, 2]
-                          + cp.sum(cp.multiply(self.lin_v, Vs), axis=1)])
+                          + cp.sum(cp.multiply(self.lin_v, Vk), axis=1)])
         return (rest + extra + (af.c2_kg_m3_s4 / g**2) * gg + kin_next + lin_a
                 + self.pconst)
 
@@ -266,6 +365,9 @@ class SubProblem:
 
     # ---- numbers --------------------------------------------------------------------
     def set_linearisation(self, lin: Linearisation) -> None:
+        if self.coarse:  # reference on the stage points, forecast on the slot points
+            set_graded_linearisation(self, lin)
+            return
         st, af = self.settings, self.vehicle.airframe
         L, dt, m, g = self.L, self._dt, self._m, self._g
         mu1, mu2 = self.mu

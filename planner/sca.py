@@ -60,6 +60,17 @@ class ScaSolver:
         self.reserve_j = subproblem.vehicle.battery.reserve_j
         self.settings = st
 
+    def _stage_reference(self, q0: np.ndarray, v0: np.ndarray, accel: np.ndarray,
+                         stages: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The linearisation point on the program's stage points: (positions, velocities
+        (N + 1, 3), accelerations (N, 3)) from slot accelerations (or stage ones)."""
+        grid = self.sub.grid
+        a = np.asarray(accel, dtype=float)
+        if not stages and not grid.is_uniform:
+            a = grid.to_stages(a)
+        pos, vel = grid.rollout(q0, v0, a)
+        return pos, vel, a
+
     def solve(self, state: MonitorState, forecast: TargetForecast, init_accel: np.ndarray,
               max_iter: int | None = None, tol: float | None = None,
               deadline_s: float | None = None) -> PlanResult:
@@ -78,7 +89,9 @@ class ScaSolver:
         tol = st.sca_tol if tol is None else tol
         q0 = np.asarray(state.position_m, dtype=float)
         v0 = np.asarray(state.velocity_m_s, dtype=float)
+        grid = sub.grid
         ref = rollout(q0, v0, clip_accel(init_accel, self.a_max), st.slot_s)
+        stage_ref = self._stage_reference(q0, v0, ref.accel_m_s2)
         slope, intercept = program_solar_line(float(q0[2]), st.z_min_m, st.z_max_m,
                                               sub.vehicle.solar, sub.vehicle.home_alt_m)
         margin = band_margin_m(st, forecast)  # the one band tightening (slotscore.py)
@@ -99,8 +112,8 @@ class ScaSolver:
             lin = Linearisation(
                 q0=q0, v0=v0, battery_above_reserve_j=state.battery_j - self.reserve_j,
                 target_m=forecast.position_m, margin_m=margin,
-                ref_position_m=ref.position_m, ref_velocity_m_s=ref.velocity_m_s,
-                ref_accel_m_s2=ref.accel_m_s2, solar_slope_w_m=slope,
+                ref_position_m=stage_ref[0], ref_velocity_m_s=stage_ref[1],
+                ref_accel_m_s2=stage_ref[2], solar_slope_w_m=slope,
                 solar_intercept_w=intercept)
             sub.time_limit_s = time_left  # read by the direct path; None = no cap
             out = sub.solve(lin)
@@ -116,7 +129,9 @@ class ScaSolver:
                     message = f"subproblem failed: {out.status.value}" + (
                         f" ({out.detail})" if out.detail else "")
                 break
-            ref = rollout(q0, v0, clip_accel(out.accel_m_s2, self.a_max), st.slot_s)
+            accel = clip_accel(out.accel_m_s2, self.a_max)
+            ref = rollout(q0, v0, grid.to_uniform(accel), st.slot_s)
+            stage_ref = self._stage_reference(q0, v0, accel, stages=True)
             best = out
             history.append(out.objective_j)
             if len(history) >= 2 and abs(history[-2] - history[-1]) <= tol * max(

@@ -222,6 +222,9 @@ class BatterySettings:
         return (1.0 - self.consumable_fraction) * self.capacity_j
 
 
+GRIDS = ("uniform", "graded")
+
+
 @dataclass(frozen=True)
 class PlannerSettings:
     """The SCA-MPC: horizon, weights, bounds of the tailing problem, solver knobs."""
@@ -271,6 +274,22 @@ class PlannerSettings:
     # Solver
     solver_tol: float = 1e-6
     time_budget_s: float | None = 0.15  # anytime mode: stop SCA when spent (None = no deadline)
+    # Time grid of the subproblem (planner/grid.py, docs/planner.md): "uniform" = one
+    # stage per slot (the paper's); "graded" = a stage starting s slots ahead lasts
+    # min(grid_coarse_slots, 1 + s // grid_fine_slots) slots. Fixed wing, projection
+    # bound, power_mode clip or signed, robust_band not contingency; else uniform.
+    grid: str = "graded"
+    grid_fine_slots: int = 10
+    grid_coarse_slots: int = 5
+    # Load shedding (planner/mpc.py): after shed_after_slots warm slots in a row over
+    # shed_load_fraction of time_budget_s, plan on the next coarser grid (up to
+    # shed_levels); back one level after recover_after_slots slots whose cost, scaled to
+    # the finer grid, stays under recover_load_fraction of the budget. 0 levels = off.
+    shed_levels: int = 2
+    shed_after_slots: int = 3
+    shed_load_fraction: float = 0.8
+    recover_after_slots: int = 25
+    recover_load_fraction: float = 0.5
 
     def __post_init__(self) -> None:
         s = "planner"
@@ -311,6 +330,22 @@ class PlannerSettings:
                                 f"distance beyond the band at which the SCA takes over again)")
         _positive(s, rejoin_brake_m_s2=self.rejoin_brake_m_s2,
                   rejoin_closing_max_m_s=self.rejoin_closing_max_m_s)
+        if self.grid not in GRIDS:
+            raise SettingsError(f"{s}.grid must be one of {', '.join(map(repr, GRIDS))}, "
+                                f"got {self.grid!r}")
+        for key in ("grid_fine_slots", "grid_coarse_slots", "shed_levels", "shed_after_slots",
+                    "recover_after_slots"):
+            value = getattr(self, key)
+            low = 0 if key == "shed_levels" else 1
+            if not (isinstance(value, int) and not isinstance(value, bool)
+                    and low <= value <= 1000):
+                raise SettingsError(f"{s}.{key} must be an integer in {low}..1000, "
+                                    f"got {value!r}")
+        _unit_interval(s, shed_load_fraction=self.shed_load_fraction,
+                       recover_load_fraction=self.recover_load_fraction)
+        if self.recover_load_fraction >= self.shed_load_fraction:
+            raise SettingsError(f"{s}.recover_load_fraction must be below "
+                                f"{s}.shed_load_fraction")
         if self.time_budget_s == 0:  # TOML has no null: 0 means "no deadline"
             object.__setattr__(self, "time_budget_s", None)
         if self.time_budget_s is not None and not (

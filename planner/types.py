@@ -80,6 +80,8 @@ class PlanResult:
     slack_energy_j: float  # elastic slack used on the reserve constraint
     objective_history: tuple[float, ...] = field(default_factory=tuple)
     message: str = ""
+    grid_stages: int = 0  # stages of the grid the slot was planned on (0: not the SCA's)
+    shed_level: int = 0  # load-shedding level: 0 = the grid in force, > 0 = coarser
 
     @property
     def ok(self) -> bool:

@@ -1,0 +1,207 @@
+"""The planner's time grid: which stages the convex subproblem (19) plans on, and the
+exact maps between its stages and the uniform slot grid of the returned plan.
+
+A stage is a whole number of slots flown with one constant acceleration, so a stage's
+end state is the exact integration of (1a)-(1b) over its length and the plan sampled
+on the slots (``to_uniform``) passes through every stage point. ``graded`` stages
+start at one slot and lengthen with the lead: a stage starting ``s`` slots ahead lasts
+``min(coarse_slots, 1 + s // fine_slots)`` slots (docs/planner.md). No I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def graded_stage_slots(horizon: int, fine_slots: int, coarse_slots: int) -> np.ndarray:
+    """Slots per stage of the graded grid over ``horizon`` slots (the last stage is cut
+    to end on the horizon)."""
+    if horizon < 1 or fine_slots < 1 or coarse_slots < 1:
+        raise ValueError("horizon, fine_slots and coarse_slots must be >= 1")
+    out = []
+    start = 0
+    while start < horizon:
+        n = min(coarse_slots, 1 + start // fine_slots, horizon - start)
+        out.append(n)
+        start += n
+    return np.asarray(out, dtype=int)
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Stages of ``slots[k]`` slots of ``slot_s`` each; ``slots`` sums to the horizon."""
+
+    slot_s: float
+    slots: np.ndarray  # (N,) int >= 1, slots[0] == 1 (the executed slot stays one slot)
+
+    def __post_init__(self) -> None:
+        n = np.asarray(self.slots, dtype=int)
+        if n.ndim != 1 or n.size < 2 or np.any(n < 1) or n[0] != 1:
+            raise ValueError("a grid needs >= 2 stages of >= 1 slot, the first of one slot")
+        object.__setattr__(self, "slots", n)
+
+    @classmethod
+    def uniform(cls, horizon: int, slot_s: float) -> Grid:
+        return cls(slot_s, np.ones(int(horizon), dtype=int))
+
+    @classmethod
+    def graded(cls, horizon: int, slot_s: float, fine_slots: int, coarse_slots: int) -> Grid:
+        return cls(slot_s, graded_stage_slots(int(horizon), fine_slots, coarse_slots))
+
+    @property
+    def stages(self) -> int:
+        return int(self.slots.size)
+
+    @property
+    def horizon(self) -> int:
+        return int(self.slots.sum())
+
+    @property
+    def is_uniform(self) -> bool:
+        return bool(np.all(self.slots == 1))
+
+    @property
+    def duration_s(self) -> np.ndarray:
+        """(N,) stage lengths, s."""
+        return self.slot_s * self.slots.astype(float)
+
+    @property
+    def end_slot(self) -> np.ndarray:
+        """(N,) the uniform state index (1..L) at each stage's end."""
+        return np.cumsum(self.slots)
+
+    @property
+    def stage_of_slot(self) -> np.ndarray:
+        """(L,) the stage each uniform slot 0..L-1 belongs to."""
+        return np.repeat(np.arange(self.stages), self.slots)
+
+    @property
+    def offset_of_slot(self) -> np.ndarray:
+        """(L,) j = 0..n_k - 1: how many slots of its stage precede each uniform slot."""
+        starts = self.end_slot - self.slots
+        return np.arange(self.horizon) - np.repeat(starts, self.slots)
+
+    def to_stages(self, accel_m_s2: np.ndarray) -> np.ndarray:
+        """Uniform accelerations (L, 3) as one per stage (N, 3): the mean over the stage's
+        slots, which keeps every stage-end velocity of the uniform rollout."""
+        a = np.asarray(accel_m_s2, dtype=float)
+        sums = np.add.reduceat(a, self.end_slot - self.slots, axis=0)
+        return sums / self.slots[:, None]
+
+    def to_uniform(self, accel_m_s2: np.ndarray) -> np.ndarray:
+        """Stage accelerations (N, 3) repeated on their slots (L, 3)."""
+        return np.repeat(np.asarray(accel_m_s2, dtype=float), self.slots, axis=0)
+
+    def rollout(self, q0: np.ndarray, v0: np.ndarray, accel_m_s2: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Stage-point positions and velocities (N + 1, 3) under constant acceleration per
+        stage: the exact integration of (1a)-(1b) over each stage's length."""
+        h = self.duration_s
+        a = np.asarray(accel_m_s2, dtype=float)
+        vel = np.empty((self.stages + 1, 3))
+        pos = np.empty((self.stages + 1, 3))
+        vel[0], pos[0] = v0, q0
+        for k in range(self.stages):
+            pos[k + 1] = pos[k] + vel[k] * h[k] + 0.5 * a[k] * h[k] ** 2
+            vel[k + 1] = vel[k] + a[k] * h[k]
+        return pos, vel
+
+    def expand(self, pos_m: np.ndarray, vel_m_s: np.ndarray, accel_m_s2: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Uniform-slot states 0..L (L + 1, 3) of a stage trajectory (stage points
+        ``pos_m``, ``vel_m_s`` (N + 1, 3), accelerations (N, 3)): exact within a stage."""
+        k = self.stage_of_slot
+        tau = self.slot_s * self.offset_of_slot[:, None]
+        a = np.asarray(accel_m_s2, dtype=float)[k]
+        p = pos_m[k] + vel_m_s[k] * tau + 0.5 * a * tau**2
+        v = vel_m_s[k] + a * tau
+        return np.vstack([p, pos_m[-1]]), np.vstack([v, vel_m_s[-1]])
+
+
+def shed_grids(horizon: int, slot_s: float, fine_slots: int, coarse_slots: int,
+               uniform: bool, levels: int) -> list[Grid]:
+    """The grid in force and ``levels`` coarser ones for load shedding: each level halves
+    the fine part and doubles the longest stage (a uniform grid sheds to the graded one
+    first)."""
+    grids = [Grid.uniform(horizon, slot_s) if uniform
+             else Grid.graded(horizon, slot_s, fine_slots, coarse_slots)]
+    f, c = (fine_slots, coarse_slots) if uniform else (max(1, fine_slots // 2),
+                                                       2 * coarse_slots)
+    for _ in range(levels):
+        g = Grid.graded(horizon, slot_s, f, c)
+        if g.stages < grids[-1].stages and g.stages >= 2:
+            grids.append(g)
+        f, c = max(1, f // 2), 2 * c
+    return grids
+
+
+def set_graded_linearisation(sub, lin) -> None:
+    """The parameter values of a graded-grid ``SubProblem`` (planner/problem.py) at
+    ``lin``, whose reference is on the stage points and whose forecast and margins are
+    on the slot points; the counterpart of ``SubProblem.set_linearisation``."""
+    from planner.power import projection_lambda
+    from planner.reachable import trail_band
+    from planner.settings import RobustBand
+    from planner.subproblem_data import EDGE, K_E
+    from planner.taylor import distance_tangent, norm_tangent
+
+    st, af, gr = sub.settings, sub.vehicle.airframe, sub.grid
+    L, dt, m, g = sub.L, sub._dt, sub._m, sub._g
+    mu1, mu2 = sub.mu
+    q0, v0 = lin.q0, lin.v0
+    vr, ar = lin.ref_velocity_m_s, lin.ref_accel_m_s2
+    qf, vf = gr.expand(lin.ref_position_m, vr, ar)  # the reference at every slot point
+    qr = lin.ref_position_m - q0
+    qf = qf - q0
+    ends = gr.end_slot - 1  # slot-point rows (0-based, point i = row i - 1) of stage ends
+    inner = sub._inner
+    b = lin.target_m - q0  # (slots, 3)
+    margin = np.minimum(lin.margin_m, 0.45 * (st.d_max_m - st.d_min_m))
+    centre, dmax, dmin = b.copy(), st.d_max_m - margin - EDGE, st.d_min_m + margin + EDGE
+    if st.robust_band is RobustBand.TRAIL:
+        centre, active, radius, _ = trail_band(st, b)
+        dmax = np.where(active, radius - EDGE, dmax)
+        dmin = np.where(active, -1.0, dmin)
+    sub.v0.value = v0
+    sub.e0.value = lin.battery_above_reserve_j / K_E
+    sub.B.value = centre[ends]
+    n, minus_nb = distance_tangent(qr[1:], centre[ends])  # (15c) at the stage points
+    sub.Nrm.value, sub.nb.value = n, -minus_nb
+    sub.dmax.value, sub.dmin.value = dmax[ends], dmin[ends]
+    n, minus_nb = distance_tangent(qf[1:][inner], centre[inner])
+    sub.Nrm_i.value, sub.nb_i.value, sub.dmin_i.value = n, -minus_nb, dmin[inner]
+    sub.Ui.value = norm_tangent(vf[1:][inner])[0]
+    sub.zmin.value = st.z_min_m + EDGE - q0[2]
+    sub.zmax.value = st.z_max_m - q0[2]
+    sub.sol_slope.value = lin.solar_slope_w_m
+    sub.sol_int.value = lin.solar_intercept_w + lin.solar_slope_w_m * q0[2]
+    # disguise tangent at every slot point (f as the uniform grid scores it)
+    ch = qf[1:, :2] - b[:, :2]
+    dz = np.diff(qf[:, 2])
+    sub.Fh.value = 2 * mu1 * ch
+    sub.Fz.value = 2 * mu2 * dz
+    f_const = np.sum(mu1 * np.sum(ch * ch, axis=1) - 2 * mu1 * np.sum(ch * qf[1:, :2], axis=1)
+                     - mu2 * dz**2)
+    obj_const = -dt * f_const
+    if hasattr(sub, "lin_vL"):
+        sub.lin_vL.value = -m * vr[L]
+        obj_const += 0.5 * m * float(vr[L] @ vr[L])
+    sub.obj_const.value = obj_const
+    h = sub.stage_s
+    sub.lin_a.value = -m * dt * ar  # -m delta/2 |a|^2 per second of every stage
+    pconst = 0.5 * m * dt * np.sum(ar * ar, axis=1)
+    sub.U.value = norm_tangent(vr[1:])[0]
+    s0 = max(float(np.linalg.norm(v0)), 1e-6)
+    sub.s0.value = s0
+    vs = vr[1:L]
+    sub.lin_v.value = -(m / h[1:, None]) * vs
+    pconst[1:] += (m / (2 * h[1:])) * np.sum(vs * vs, axis=1)
+    pconst[0] += af.c1_kg_m * s0**3 + m * g * v0[2] - (m / (2 * h[0])) * float(v0 @ v0)
+    w = np.vstack([v0, vs + sub._w_coef * ar[1:]])  # power velocities w_0..w_{L-1}
+    sub.Uw.value = norm_tangent(w[1:])[0]
+    lam = projection_lambda(w, ar, g)
+    sub.c0.value = np.array([0.0, 0.0, g]) - lam[0] * v0
+    sub.Lam.value = np.repeat(lam[1:, None], 3, axis=1)
+    sub.pconst.value = pconst
