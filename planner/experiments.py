@@ -57,7 +57,7 @@ PAPER_MU = (0.4, 0.6)
 # iterations per slot suffice (Fig. 5). The experiments cap at 15 with the tolerance
 # below and no deadline; `shadowwing plan` defaults to 1 iteration per slot in a
 # 0.15 s budget (PlannerSettings).
-PAPER_SCA = {"sca_max_iter": 15, "sca_tol": 1e-4, "time_budget_s": None}
+PAPER_SCA = {"sca_max_iter": 15, "sca_tol": 1e-4, "time_budget_s": None, "grid": "uniform"}
 # The offline program (L = N) from a cold start: its own cap and the same tolerance.
 OFFLINE_MAX_ITER = 300
 OFFLINE_TOL = PAPER_SCA["sca_tol"]

@@ -9,6 +9,7 @@ exact model, whatever approximations the planner used.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -127,9 +128,9 @@ def run_mission(scenario: Scenario, scheme: str = "proposed",
     loop_e: list[float] = []
 
     results: list[PlanResult] = []
-    if scheme == "offline":
-        planner = MpcPlanner(st, scenario.vehicle, airframe=airframe, rotary=scenario.rotary,
-                             horizon=K, mu=mu)
+    if scheme == "offline":  # the paper's one program over the mission, uniform grid
+        planner = MpcPlanner(dataclasses.replace(st, grid="uniform"), scenario.vehicle,
+                             airframe=airframe, rotary=scenario.rotary, horizon=K, mu=mu)
         t_ahead = dt * np.arange(1, K + 1)
         forecast = TargetForecast(t_ahead, trajectory.position_m(t_ahead), np.zeros(K))
         # one plan for the whole mission: a cold start, which MpcPlanner converges

@@ -461,6 +461,24 @@ _PLANNER_KEYS: dict[str, dict[str, dict[str, Any]]] = {
         "solver_tol": _rules("convex solver tolerance", gt=0),
         "time_budget_s": _rules("anytime budget per slot, s; 0 or unset = no deadline",
                                 ge=0),
+        "grid": _rules("time grid of the plan's subproblem (docs/planner.md): uniform = one "
+                       "stage per slot (the paper's), graded = stages lengthening with the "
+                       "lead", choices=("uniform", "graded")),
+        "grid_fine_slots": _rules("graded grid: a stage starting s slots ahead lasts "
+                                  "1 + s // this many slots (at most grid_coarse_slots)",
+                                  ge=1, le=1000),
+        "grid_coarse_slots": _rules("graded grid: the longest stage, slots", ge=1, le=1000),
+        "shed_levels": _rules("load shedding: coarser grids the planner may move to under "
+                              "sustained overload; 0 = off", ge=0, le=1000),
+        "shed_after_slots": _rules("load shedding: slots in a row over shed_load_fraction "
+                                   "of the budget before a coarser grid", ge=1, le=1000),
+        "shed_load_fraction": _rules("load shedding: share of time_budget_s a slot may take",
+                                     gt=0, lt=1),
+        "recover_after_slots": _rules("load shedding: slots in a row whose finer-grid "
+                                      "estimate is under recover_load_fraction of the budget "
+                                      "before the finer grid again", ge=1, le=1000),
+        "recover_load_fraction": _rules("load shedding: share of the budget under which the "
+                                        "finer grid comes back", gt=0, lt=1),
     },
     "fixed_wing": {
         "mass_kg": _rules("airframe mass, kg", gt=0),
