@@ -76,7 +76,12 @@ class SubProblem:
         self.mu = mu if mu is not None else (settings.mu_horizontal, settings.mu_vertical)
         af = vehicle.airframe
         dt = settings.slot_s
-        self.grid = grid if grid is not None else Grid.uniform(self.slots, dt)
+        if grid is None:  # the grid the settings ask for (uniform where graded is unsupported)
+            grid = (Grid.graded(self.slots, dt, settings.grid_fine_slots,
+                                settings.grid_coarse_slots)
+                    if settings.grid == "graded" and grid_supported(settings, airframe)
+                    else Grid.uniform(self.slots, dt))
+        self.grid = grid
         if self.grid.horizon != self.slots:
             raise ValueError(f"the grid covers {self.grid.horizon} slots, not {self.slots}")
         self.coarse = not self.grid.is_uniform

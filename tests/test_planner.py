@@ -99,8 +99,10 @@ def check_plan_exact(plan, forecast, sc, tol=1e-5):
 
 
 def test_planned_surrogate_energy_bounds_the_exact_energy():
+    """On the uniform grid (a graded grid's coarse stages take their power at the mean
+    velocity, an estimate, not a bound: tests/test_grid.py)."""
     sc, state, forecast = paper_case(25)
-    mpc = MpcPlanner(sc.planner, sc.vehicle, horizon=25)
+    mpc = MpcPlanner(replace(sc.planner, grid="uniform"), sc.vehicle, horizon=25)
     result = mpc.step(state, forecast, max_iter=10)
     plan = result.plan
     exact = propulsion_power_w(plan.velocity_m_s[:-1], plan.accel_m_s2, sc.vehicle.airframe)
@@ -116,7 +118,7 @@ def test_planned_surrogate_energy_bounds_the_exact_energy():
 @pytest.mark.parametrize("mode", ["abs", "signed"])
 def test_program_energy_bounds_the_exact_energy_in_every_power_mode(mode):
     sc, state, forecast = paper_case(25)
-    sc = replace(sc, planner=replace(sc.planner, power_mode=mode))
+    sc = replace(sc, planner=replace(sc.planner, power_mode=mode, grid="uniform"))
     mpc = MpcPlanner(sc.planner, sc.vehicle, horizon=25)
     assert mpc.sub.problem.is_dcp(dpp=True)
     result = mpc.step(state, forecast, max_iter=8)
@@ -257,7 +259,9 @@ def test_closed_loop_short_mission_has_no_exact_violations():
 
 
 def regression_run():
+    """The stored run is the paper's uniform grid (the graded one: tests/test_grid.py)."""
     sc = short_mission_scenario()
+    sc = replace(sc, planner=replace(sc.planner, grid="uniform"))
     return run_mission(sc, max_iter=6, tol=1e-4)
 
 
