@@ -295,6 +295,86 @@ def mission_spread(scenario: Scenario, horizon: int, seeds: int, method: str = "
     return out
 
 
+GRID_PLANNERS = ("uniform", "graded", "reference")
+
+
+def grid_planner(scenario: Scenario, planner: str, reference_iter: int = 15,
+                 reference_tol: float = 1e-4) -> Scenario:
+    """The scenario flown by one of GRID_PLANNERS: ``uniform`` (the real-time defaults on
+    the paper's grid), ``graded`` (the real-time defaults on the graded grid) or
+    ``reference`` (the uniform grid, ``reference_iter`` SCA iterations per slot to
+    ``reference_tol``, no budget, no shedding)."""
+    base = realtime_scenario(scenario, None, None, None)
+    st = base.planner
+    if planner == "uniform":
+        st = dataclasses.replace(st, grid="uniform")
+    elif planner == "graded":
+        st = dataclasses.replace(st, grid="graded")
+    elif planner == "reference":
+        st = dataclasses.replace(st, grid="uniform", sca_max_iter=reference_iter,
+                                 sca_tol=reference_tol, time_budget_s=None, shed_levels=0)
+    else:
+        raise ValueError(f"planner must be one of {GRID_PLANNERS}, got {planner!r}")
+    return dataclasses.replace(base, planner=st)
+
+
+def flown_quality(log: MissionLog, scenario: Scenario) -> dict[str, Any]:
+    """The flown mission's objective, energy, disguise (planner/summary.py) and in-band
+    share (slots 1..K whose true 3-D distance lies in [d_min, d_max])."""
+    q = _quality(log, scenario)
+    st = scenario.planner
+    dist = np.linalg.norm(log.position_m[1:] - log.target_m[1:], axis=1)
+    q["in_band_share"] = float(np.mean((dist >= st.d_min_m) & (dist <= st.d_max_m)))
+    lat = [r.solve_time_s for r in log.results[1:]]
+    q["latency_ms"] = latency_stats_ms(lat) if lat else None
+    q["fallbacks"] = sum(r.status is PlanStatus.FALLBACK for r in log.results)
+    q["shed_slots"] = sum(r.shed_level > 0 for r in log.results)
+    return q
+
+
+def grid_missions(name: str, planner: str, seeds: int, slots: int | None = None,
+                  reference_iter: int = 15) -> dict[str, Any]:
+    """Whole planner-only missions of scenario ``name`` over forecast seeds 0..seeds-1,
+    flown by ``planner`` (GRID_PLANNERS); per seed and mean / standard deviation."""
+    sc = grid_planner(load_scenario(name), planner, reference_iter)
+    rows = []
+    for seed in range(seeds):
+        t0 = time.process_time()
+        log = run_mission(sc, seed=seed, slots=slots)
+        row = flown_quality(log, sc)
+        row["cpu_s"] = time.process_time() - t0
+        rows.append(row)
+    keys = ("objective_J", "energy_used_J", "disguise_m2", "in_band_share")
+    return {"scenario": name, "planner": planner, "seeds": seeds,
+            "slots": slots or sc.slots, "per_seed": rows,
+            **{k: {"mean": float(np.mean([r[k] for r in rows])),
+                   "std": float(np.std([r[k] for r in rows], ddof=1)) if seeds > 1 else 0.0}
+               for k in keys}}
+
+
+def grid_table(rows: list[dict[str, Any]]) -> str:
+    """A markdown table of ``grid_missions`` results: mean +- std, and each planner's
+    mean gap to the reference of the same scenario (when present)."""
+    ref = {r["scenario"]: r for r in rows if r["planner"] == "reference"}
+    out = ["| scenario | planner | seeds x slots | objective J | energy J | disguise m^2 | "
+           "in band | objective gap to reference (per seed) | fallbacks |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        cells = [f"{r[k]['mean']:.0f} +- {r[k]['std']:.0f}"
+                 for k in ("objective_J", "energy_used_J", "disguise_m2")]
+        band = f"{r['in_band_share']['mean']:.3f} +- {r['in_band_share']['std']:.3f}"
+        gap = "-"
+        base = ref.get(r["scenario"])
+        if base is not None and r is not base:
+            gaps = [_gap(p["objective_J"], b["objective_J"])
+                    for p, b in zip(r["per_seed"], base["per_seed"], strict=False)]
+            gap = ", ".join(f"{100 * g:+.1f}" for g in gaps) + " %"
+        fb = sum(p["fallbacks"] for p in r["per_seed"])
+        out.append(f"| {r['scenario']} | {r['planner']} | {r['seeds']} x {r['slots']} | "
+                   + " | ".join(cells) + f" | {band} | {gap} | {fb} |")
+    return "\n".join(out)
+
+
 def scaling_exponent(entries: list[dict[str, Any]]) -> float | None:
     """Least-squares slope of log(per-iteration time) against log(L)."""
     pts = [(e["horizon"], e["per_iteration_ms"]) for e in entries if e["per_iteration_ms"] > 0]
@@ -507,7 +587,32 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", default=None)
     parser.add_argument("--missions", type=int, default=None, metavar="SEEDS",
                         help="the mission gate over SEEDS seeds instead of the per-slot one")
+    parser.add_argument("--grid-missions", type=int, default=None, metavar="SEEDS",
+                        help="fly --scenario over SEEDS seeds with --grid-planner (the "
+                             "graded-grid comparison, docs/bench.md)")
+    parser.add_argument("--grid-planner", choices=GRID_PLANNERS, default="graded")
+    parser.add_argument("--mission-slots", type=int, default=None,
+                        help="slots per mission (default: the scenario's)")
+    parser.add_argument("--reference-iter", type=int, default=15)
+    parser.add_argument("--grid-table", nargs="+", default=None, metavar="JSON",
+                        help="print the table of --grid-missions JSON files")
     args = parser.parse_args(argv)
+    if args.grid_table:
+        rows = [json.loads(open(f, encoding="utf-8").read()) for f in args.grid_table]
+        print(grid_table(rows))
+        return 0
+    if args.grid_missions is not None:
+        try:
+            row = grid_missions(args.scenario, args.grid_planner, args.grid_missions,
+                                args.mission_slots, args.reference_iter)
+        except ScenarioError as exc:
+            print(f"python -m service.bench: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        row["machine"] = _machine()
+        print(grid_table([row]))
+        if args.json:
+            _write(args.json, row)
+        return 0
     if args.horizon < 2 or args.slots < 2 or args.every < 1:
         print("python -m service.bench: error: --horizon >= 2, --slots >= 2, --every >= 1",
               file=sys.stderr)
