@@ -137,6 +137,16 @@ def shed_grids(horizon: int, slot_s: float, fine_slots: int, coarse_slots: int,
     return grids
 
 
+def _put(param, value) -> None:
+    """``param.value = value`` without cvxpy's per-assignment attribute check (an
+    ``allclose`` against the projection, ~0.1 ms a parameter, 27 parameters a solve);
+    the shape is still checked, and every value here is finite by construction."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != param.shape:
+        raise ValueError(f"parameter {param.name()} needs shape {param.shape}, got {arr.shape}")
+    param.save_value(arr)
+
+
 def set_graded_linearisation(sub, lin) -> None:
     """The parameter values of a graded-grid ``SubProblem`` (planner/problem.py) at
     ``lin``, whose reference is on the stage points and whose forecast and margins are
@@ -164,44 +174,48 @@ def set_graded_linearisation(sub, lin) -> None:
         centre, active, radius, _ = trail_band(st, b)
         dmax = np.where(active, radius - EDGE, dmax)
         dmin = np.where(active, -1.0, dmin)
-    sub.v0.value = v0
-    sub.e0.value = lin.battery_above_reserve_j / K_E
-    sub.B.value = centre[ends]
+    _put(sub.v0, v0)
+    _put(sub.e0, lin.battery_above_reserve_j / K_E)
+    _put(sub.B, centre[ends])
     n, minus_nb = distance_tangent(qr[1:], centre[ends])  # (15c) at the stage points
-    sub.Nrm.value, sub.nb.value = n, -minus_nb
-    sub.dmax.value, sub.dmin.value = dmax[ends], dmin[ends]
+    _put(sub.Nrm, n)
+    _put(sub.nb, -minus_nb)
+    _put(sub.dmax, dmax[ends])
+    _put(sub.dmin, dmin[ends])
     n, minus_nb = distance_tangent(qf[1:][inner], centre[inner])
-    sub.Nrm_i.value, sub.nb_i.value, sub.dmin_i.value = n, -minus_nb, dmin[inner]
-    sub.Ui.value = norm_tangent(vf[1:][inner])[0]
-    sub.zmin.value = st.z_min_m + EDGE - q0[2]
-    sub.zmax.value = st.z_max_m - q0[2]
-    sub.sol_slope.value = lin.solar_slope_w_m
-    sub.sol_int.value = lin.solar_intercept_w + lin.solar_slope_w_m * q0[2]
+    _put(sub.Nrm_i, n)
+    _put(sub.nb_i, -minus_nb)
+    _put(sub.dmin_i, dmin[inner])
+    _put(sub.Ui, norm_tangent(vf[1:][inner])[0])
+    _put(sub.zmin, st.z_min_m + EDGE - q0[2])
+    _put(sub.zmax, st.z_max_m - q0[2])
+    _put(sub.sol_slope, lin.solar_slope_w_m)
+    _put(sub.sol_int, lin.solar_intercept_w + lin.solar_slope_w_m * q0[2])
     # disguise tangent at every slot point (f as the uniform grid scores it)
     ch = qf[1:, :2] - b[:, :2]
     dz = np.diff(qf[:, 2])
-    sub.Fh.value = 2 * mu1 * ch
-    sub.Fz.value = 2 * mu2 * dz
+    _put(sub.Fh, 2 * mu1 * ch)
+    _put(sub.Fz, 2 * mu2 * dz)
     f_const = np.sum(mu1 * np.sum(ch * ch, axis=1) - 2 * mu1 * np.sum(ch * qf[1:, :2], axis=1)
                      - mu2 * dz**2)
     obj_const = -dt * f_const
     if hasattr(sub, "lin_vL"):
-        sub.lin_vL.value = -m * vr[L]
+        _put(sub.lin_vL, -m * vr[L])
         obj_const += 0.5 * m * float(vr[L] @ vr[L])
-    sub.obj_const.value = obj_const
+    _put(sub.obj_const, obj_const)
     h = sub.stage_s
-    sub.lin_a.value = -m * dt * ar  # -m delta/2 |a|^2 per second of every stage
+    _put(sub.lin_a, -m * dt * ar)  # -m delta/2 |a|^2 per second of every stage
     pconst = 0.5 * m * dt * np.sum(ar * ar, axis=1)
-    sub.U.value = norm_tangent(vr[1:])[0]
+    _put(sub.U, norm_tangent(vr[1:])[0])
     s0 = max(float(np.linalg.norm(v0)), 1e-6)
-    sub.s0.value = s0
+    _put(sub.s0, s0)
     vs = vr[1:L]
-    sub.lin_v.value = -(m / h[1:, None]) * vs
+    _put(sub.lin_v, -(m / h[1:, None]) * vs)
     pconst[1:] += (m / (2 * h[1:])) * np.sum(vs * vs, axis=1)
     pconst[0] += af.c1_kg_m * s0**3 + m * g * v0[2] - (m / (2 * h[0])) * float(v0 @ v0)
     w = np.vstack([v0, vs + sub._w_coef * ar[1:]])  # power velocities w_0..w_{L-1}
-    sub.Uw.value = norm_tangent(w[1:])[0]
+    _put(sub.Uw, norm_tangent(w[1:])[0])
     lam = projection_lambda(w, ar, g)
-    sub.c0.value = np.array([0.0, 0.0, g]) - lam[0] * v0
-    sub.Lam.value = np.repeat(lam[1:, None], 3, axis=1)
-    sub.pconst.value = pconst
+    _put(sub.c0, np.array([0.0, 0.0, g]) - lam[0] * v0)
+    _put(sub.Lam, np.repeat(lam[1:, None], 3, axis=1))
+    _put(sub.pconst, pconst)
