@@ -121,3 +121,28 @@ def test_per_slot_main_rejects_bad_flags(capsys):
     assert "--horizon >= 2" in capsys.readouterr().err
     assert bench._per_slot_main(["--restart-floor"]) == bench.EXIT_BAD_INPUT
     assert "--restart-floor needs --method nlp" in capsys.readouterr().err
+
+
+def test_grid_planners_are_the_settings_they_name():
+    sc = bench.load_scenario("paper-linear")
+    uni = bench.grid_planner(sc, "uniform").planner
+    gra = bench.grid_planner(sc, "graded").planner
+    ref = bench.grid_planner(sc, "reference", reference_iter=7).planner
+    assert (uni.grid, gra.grid, ref.grid) == ("uniform", "graded", "uniform")
+    assert uni.sca_max_iter == gra.sca_max_iter == 1 and uni.time_budget_s == 0.15
+    assert ref.sca_max_iter == 7 and ref.time_budget_s is None and ref.shed_levels == 0
+    with pytest.raises(ValueError):
+        bench.grid_planner(sc, "coarse")
+
+
+def test_grid_missions_report_quality_and_table(tmp_path):
+    rows = [bench.grid_missions("paper-linear", p, seeds=2, slots=4)
+            for p in ("graded", "reference")]
+    for row in rows:
+        assert len(row["per_seed"]) == 2
+        for seed in row["per_seed"]:
+            assert 0.0 <= seed["in_band_share"] <= 1.0 and seed["energy_used_J"] > 0
+        assert row["objective_J"]["std"] >= 0
+    table = bench.grid_table(rows).splitlines()
+    assert len(table) == 4 and "| paper-linear | graded | 2 x 4 |" in table[2]
+    assert table[2].count("%") == 1 and table[3].split("|")[8].strip() == "-"
