@@ -295,21 +295,27 @@ def mission_spread(scenario: Scenario, horizon: int, seeds: int, method: str = "
     return out
 
 
-GRID_PLANNERS = ("uniform", "graded", "reference")
+GRID_PLANNERS = ("uniform", "graded", "graded-coarse", "reference")
 
 
 def grid_planner(scenario: Scenario, planner: str, reference_iter: int = 15,
-                 reference_tol: float = 1e-4) -> Scenario:
+                 reference_tol: float = 1e-4, budget: bool = True) -> Scenario:
     """The scenario flown by one of GRID_PLANNERS: ``uniform`` (the real-time defaults on
-    the paper's grid), ``graded`` (the real-time defaults on the graded grid) or
-    ``reference`` (the uniform grid, ``reference_iter`` SCA iterations per slot to
-    ``reference_tol``, no budget, no shedding)."""
-    base = realtime_scenario(scenario, None, None, None)
+    the paper's grid, no load shedding: the planner before the graded grid), ``graded``
+    (the real-time defaults on the graded grid), ``graded-coarse`` (the same on the first
+    load-shedding level's grid) or ``reference`` (the uniform grid,
+    ``reference_iter`` SCA iterations per slot to ``reference_tol``, no budget, no
+    shedding). ``budget=False``: the real-time planners without the time budget (one SCA
+    iteration per slot all the same), so that a loaded machine cannot decide the flight."""
+    base = realtime_scenario(scenario, None, None, None, no_budget=not budget)
     st = base.planner
     if planner == "uniform":
-        st = dataclasses.replace(st, grid="uniform")
+        st = dataclasses.replace(st, grid="uniform", shed_levels=0)
     elif planner == "graded":
         st = dataclasses.replace(st, grid="graded")
+    elif planner == "graded-coarse":  # the first load-shedding level as the grid in force
+        st = dataclasses.replace(st, grid="graded", grid_fine_slots=max(1, st.grid_fine_slots // 2),
+                                 grid_coarse_slots=2 * st.grid_coarse_slots)
     elif planner == "reference":
         st = dataclasses.replace(st, grid="uniform", sca_max_iter=reference_iter,
                                  sca_tol=reference_tol, time_budget_s=None, shed_levels=0)
@@ -333,10 +339,11 @@ def flown_quality(log: MissionLog, scenario: Scenario) -> dict[str, Any]:
 
 
 def grid_missions(name: str, planner: str, seeds: int, slots: int | None = None,
-                  reference_iter: int = 15) -> dict[str, Any]:
+                  reference_iter: int = 15, budget: bool = True) -> dict[str, Any]:
     """Whole planner-only missions of scenario ``name`` over forecast seeds 0..seeds-1,
-    flown by ``planner`` (GRID_PLANNERS); per seed and mean / standard deviation."""
-    sc = grid_planner(load_scenario(name), planner, reference_iter)
+    flown by ``planner`` (GRID_PLANNERS, ``budget`` as there); per seed and mean /
+    standard deviation."""
+    sc = grid_planner(load_scenario(name), planner, reference_iter, budget=budget)
     rows = []
     for seed in range(seeds):
         t0 = time.process_time()
@@ -345,7 +352,7 @@ def grid_missions(name: str, planner: str, seeds: int, slots: int | None = None,
         row["cpu_s"] = time.process_time() - t0
         rows.append(row)
     keys = ("objective_J", "energy_used_J", "disguise_m2", "in_band_share")
-    return {"scenario": name, "planner": planner, "seeds": seeds,
+    return {"scenario": name, "planner": planner, "seeds": seeds, "budget": budget,
             "slots": slots or sc.slots, "per_seed": rows,
             **{k: {"mean": float(np.mean([r[k] for r in rows])),
                    "std": float(np.std([r[k] for r in rows], ddof=1)) if seeds > 1 else 0.0}
@@ -594,6 +601,8 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mission-slots", type=int, default=None,
                         help="slots per mission (default: the scenario's)")
     parser.add_argument("--reference-iter", type=int, default=15)
+    parser.add_argument("--mission-no-budget", action="store_true",
+                        help="--grid-missions: the real-time planners without the budget")
     parser.add_argument("--grid-table", nargs="+", default=None, metavar="JSON",
                         help="print the table of --grid-missions JSON files")
     args = parser.parse_args(argv)
@@ -604,7 +613,8 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     if args.grid_missions is not None:
         try:
             row = grid_missions(args.scenario, args.grid_planner, args.grid_missions,
-                                args.mission_slots, args.reference_iter)
+                                args.mission_slots, args.reference_iter,
+                                budget=not args.mission_no_budget)
         except ScenarioError as exc:
             print(f"python -m service.bench: error: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT

@@ -130,6 +130,8 @@ def test_grid_planners_are_the_settings_they_name():
     ref = bench.grid_planner(sc, "reference", reference_iter=7).planner
     assert (uni.grid, gra.grid, ref.grid) == ("uniform", "graded", "uniform")
     assert uni.sca_max_iter == gra.sca_max_iter == 1 and uni.time_budget_s == 0.15
+    assert uni.shed_levels == 0 and gra.shed_levels > 0
+    assert bench.grid_planner(sc, "graded", budget=False).planner.time_budget_s is None
     assert ref.sca_max_iter == 7 and ref.time_budget_s is None and ref.shed_levels == 0
     with pytest.raises(ValueError):
         bench.grid_planner(sc, "coarse")
