@@ -23,6 +23,10 @@ SCA objective is non-increasing):
 - Solar: a line below (5) on [z_min, z_max] (planner/power.py).
 - Disguise: -f is replaced by minus its tangent (f convex, so an upper bound of -f).
 
+Time grid: by default the decisions live on planner/grid.py's stages (a whole number of
+slots each, one acceleration per stage; docs/planner.md), the paper's uniform grid being
+one stage per slot; L below is then the number of stages.
+
 Elastic slack: the distance band carries a per-slot slack s_d >= 0 and the reserve
 constraint a scalar slack s_E >= 0 (J), both penalised in the objective and
 reported, so a noisy forecast or an unkeepable reserve never makes the loop fail.
@@ -53,6 +57,7 @@ _CVXPY_STATUS = {
     cp.UNBOUNDED: SolveStatus.INFEASIBLE, cp.UNBOUNDED_INACCURATE: SolveStatus.INFEASIBLE,
     cp.USER_LIMIT: SolveStatus.MAX_ITERATIONS,
 }
+
 
 def grid_supported(settings: PlannerSettings, airframe: str = "fixed-wing") -> bool:
     """Whether the graded grid models this configuration (else the planner is uniform)."""
