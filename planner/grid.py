@@ -98,14 +98,11 @@ class Grid:
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Stage-point positions and velocities (N + 1, 3) under constant acceleration per
         stage: the exact integration of (1a)-(1b) over each stage's length."""
-        h = self.duration_s
+        h = self.duration_s[:, None]
         a = np.asarray(accel_m_s2, dtype=float)
-        vel = np.empty((self.stages + 1, 3))
-        pos = np.empty((self.stages + 1, 3))
-        vel[0], pos[0] = v0, q0
-        for k in range(self.stages):
-            pos[k + 1] = pos[k] + vel[k] * h[k] + 0.5 * a[k] * h[k] ** 2
-            vel[k + 1] = vel[k] + a[k] * h[k]
+        vel = np.cumsum(np.vstack([np.asarray(v0, float)[None], a * h]), axis=0)
+        pos = np.cumsum(np.vstack([np.asarray(q0, float)[None],
+                                   vel[:-1] * h + 0.5 * a * h**2]), axis=0)
         return pos, vel
 
     def expand(self, pos_m: np.ndarray, vel_m_s: np.ndarray, accel_m_s2: np.ndarray

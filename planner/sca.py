@@ -15,14 +15,12 @@ from planner.types import MonitorState, Plan, PlanResult, PlanStatus, TargetFore
 
 def rollout(q0: np.ndarray, v0: np.ndarray, accel: np.ndarray, slot_s: float) -> Plan:
     """Exact discrete dynamics (1a)-(1b) from (q0, v0) under ``accel`` (L, 3)."""
-    L = accel.shape[0]
-    vel = np.empty((L + 1, 3))
-    pos = np.empty((L + 1, 3))
-    vel[0], pos[0] = v0, q0
-    for k in range(L):
-        pos[k + 1] = pos[k] + vel[k] * slot_s + 0.5 * accel[k] * slot_s**2
-        vel[k + 1] = vel[k] + accel[k] * slot_s
-    return Plan(position_m=pos, velocity_m_s=vel, accel_m_s2=np.array(accel, dtype=float))
+    a = np.array(accel, dtype=float)
+    # running sums in slot order (the same additions as a slot-by-slot loop, vectorised)
+    vel = np.cumsum(np.vstack([np.asarray(v0, float)[None], a * slot_s]), axis=0)
+    step = vel[:-1] * slot_s + 0.5 * a * slot_s**2
+    pos = np.cumsum(np.vstack([np.asarray(q0, float)[None], step]), axis=0)
+    return Plan(position_m=pos, velocity_m_s=vel, accel_m_s2=a)
 
 
 def clip_accel(accel: np.ndarray, a_max: float) -> np.ndarray:
