@@ -359,6 +359,37 @@ def grid_missions(name: str, planner: str, seeds: int, slots: int | None = None,
                for k in keys}}
 
 
+def grid_latency(name: str, slots: int, planners: tuple[str, ...] = ("uniform", "graded")
+                 ) -> dict[str, Any]:
+    """Per-slot wall and CPU time of ``MpcPlanner.step`` over a closed-loop mission of
+    ``slots`` slots for each planner (GRID_PLANNERS, with the time budget), slot 0 (the
+    cold start) excluded; and each p95 as a share of the first planner's."""
+    out: dict[str, Any] = {"scenario": name, "slots": slots, "planners": {}}
+    for planner in planners:
+        sc = grid_planner(load_scenario(name), planner)
+        mpc = MpcPlanner(sc.planner, sc.vehicle)
+        wall, cpu = [], []
+        step = mpc.step
+
+        def timed(*args, _step=step, _wall=wall, _cpu=cpu, **kwargs):
+            c0, w0 = time.process_time(), time.perf_counter()
+            result = _step(*args, **kwargs)
+            _cpu.append(time.process_time() - c0)
+            _wall.append(time.perf_counter() - w0)
+            return result
+
+        mpc.step = timed
+        for _ in closed_loop(sc, mpc, slots):
+            pass
+        out["planners"][planner] = {"stages": mpc.grids[0].stages,
+                                    "wall_ms": latency_stats_ms(wall[1:]),
+                                    "cpu_ms": latency_stats_ms(cpu[1:])}
+    first = out["planners"][planners[0]]["wall_ms"]["p95"]
+    for row in out["planners"].values():
+        row["p95_share"] = row["wall_ms"]["p95"] / max(first, 1e-12)
+    return out
+
+
 def grid_table(rows: list[dict[str, Any]]) -> str:
     """A markdown table of ``grid_missions`` results: mean +- std, and each planner's
     mean gap to the reference of the same scenario (when present)."""
@@ -603,9 +634,27 @@ def _per_slot_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reference-iter", type=int, default=15)
     parser.add_argument("--mission-no-budget", action="store_true",
                         help="--grid-missions: the real-time planners without the budget")
+    parser.add_argument("--grid-latency", type=int, default=None, metavar="SLOTS",
+                        help="per-slot latency of the uniform and the graded planner "
+                             "over SLOTS slots of --scenario, and the ratio")
     parser.add_argument("--grid-table", nargs="+", default=None, metavar="JSON",
                         help="print the table of --grid-missions JSON files")
     args = parser.parse_args(argv)
+    if args.grid_latency is not None:
+        try:
+            row = grid_latency(args.scenario, args.grid_latency)
+        except ScenarioError as exc:
+            print(f"python -m service.bench: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        for name, r in row["planners"].items():
+            w, c = r["wall_ms"], r["cpu_ms"]
+            print(f"{name:10s} {r['stages']:3d} stages  wall median {w['median']:6.1f} "
+                  f"p95 {w['p95']:6.1f} ms  CPU median {c['median']:6.1f} p95 {c['p95']:6.1f} "
+                  f"ms  p95 / {next(iter(row['planners']))}'s {r['p95_share']:.2f}")
+        row["machine"] = _machine()
+        if args.json:
+            _write(args.json, row)
+        return 0
     if args.grid_table:
         rows = [json.loads(open(f, encoding="utf-8").read()) for f in args.grid_table]
         print(grid_table(rows))

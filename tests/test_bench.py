@@ -148,3 +148,11 @@ def test_grid_missions_report_quality_and_table(tmp_path):
     table = bench.grid_table(rows).splitlines()
     assert len(table) == 4 and "| paper-linear | graded | 2 x 4 |" in table[2]
     assert table[2].count("%") == 1 and table[3].split("|")[8].strip() == "-"
+
+
+def test_grid_latency_reports_both_planners_and_the_ratio():
+    row = bench.grid_latency("paper-linear", 3)
+    uni, gra = row["planners"]["uniform"], row["planners"]["graded"]
+    assert (uni["stages"], gra["stages"]) == (100, 33)
+    assert uni["p95_share"] == 1.0
+    assert gra["p95_share"] == pytest.approx(gra["wall_ms"]["p95"] / uni["wall_ms"]["p95"])
