@@ -187,6 +187,9 @@ def _check_rejoin_enter(value: float) -> str | None:
     return None
 
 
+GRIDS = ("uniform", "graded")
+
+
 @dataclass(frozen=True)
 class PlannerSettings:
     """The SCA-MPC: horizon, weights, bounds of the tailing problem, solver knobs.
@@ -259,6 +262,27 @@ class PlannerSettings:
     time_budget_s: float | None = key(0.15, "anytime budget per slot, s: the SCA's best "
                                       "iterate when spent, never a late plan; 0 or unset = "
                                       "no deadline", ge=0)
+    # the subproblem's time grid (planner/grid.py, docs/planner.md); the paper's is uniform
+    grid: str = key("graded", "time grid of the plan's subproblem: uniform = one stage per "
+                    "slot (the paper's), graded = stages lengthening with the lead (fixed "
+                    "wing, projection bound, power_mode clip or signed, robust_band not "
+                    "contingency; else uniform)", choices=GRIDS)
+    grid_fine_slots: int = key(10, "graded grid: a stage starting s slots ahead lasts "
+                               "1 + s // this many slots (at most grid_coarse_slots)",
+                               ge=1, le=1000)
+    grid_coarse_slots: int = key(5, "graded grid: the longest stage, slots", ge=1, le=1000)
+    # load shedding (planner/shedding.py): coarser grids under sustained overload
+    shed_levels: int = key(2, "load shedding: coarser grids the planner may move to under "
+                           "sustained overload; 0 = off", ge=0, le=1000)
+    shed_after_slots: int = key(3, "load shedding: slots in a row over shed_load_fraction "
+                                "of the budget before a coarser grid", ge=1, le=1000)
+    shed_load_fraction: float = key(0.8, "load shedding: share of time_budget_s a slot may "
+                                    "take", gt=0, lt=1)
+    recover_after_slots: int = key(25, "load shedding: slots in a row whose finer-grid "
+                                   "estimate is under recover_load_fraction of the budget "
+                                   "before the finer grid again", ge=1, le=1000)
+    recover_load_fraction: float = key(0.5, "load shedding: share of the budget under which "
+                                       "the finer grid comes back", gt=0, lt=1)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -269,6 +293,10 @@ class PlannerSettings:
         if self.z_min_m >= self.z_max_m:
             raise SettingsError(f"{s}.z_min_m", f"must be below {s}.z_max_m "
                                 f"({self.z_max_m:g}), got {show(self.z_min_m)}")
+        if self.recover_load_fraction >= self.shed_load_fraction:
+            raise SettingsError(f"{s}.recover_load_fraction", f"must be below "
+                                f"{s}.shed_load_fraction ({self.shed_load_fraction:g}), got "
+                                f"{show(self.recover_load_fraction)}")
         if self.time_budget_s == 0:  # TOML has no null: 0 means "no deadline"
             object.__setattr__(self, "time_budget_s", None)
 
