@@ -43,6 +43,7 @@ class Telemetry:
             "dist3d_m": _num(loop.dist3d_m(now)),
             "plan_latency_ms": _num(st.last_latency_ms),
             "solve_status": plan.status.value if plan is not None else None,
+            "planner_shed_level": plan.shed_level if plan is not None else None,
             "deadline_misses": int(st.deadline_misses),
             "battery_J": _num(v.battery_j) if v is not None else None,
             "setpoints_sent": int(st.setpoints_sent),
