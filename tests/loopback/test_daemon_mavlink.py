@@ -189,7 +189,9 @@ def test_link_flavor_home_params_and_state(flavor):
             assert angle_diff(s.roll_rad, p.roll_rad) < 0.1
             assert angle_diff(s.yaw_rad, p.yaw_rad) < 0.25
             assert 0 <= s.yaw_rad < 2 * math.pi
-            assert s.airspeed_m_s == pytest.approx(p.airspeed_m_s, abs=1.0)
+            # VFR_HUD carries what the autopilot reads (its filtered pitot), not the truth
+            reads = sim.autopilot.guidance.airspeed_estimate_m_s
+            assert s.airspeed_m_s == pytest.approx(reads, abs=1.0)
             time.sleep(0.1)
         assert s.armed and s.airborne
         assert s.mode_name == ("LOITER" if flavor == "ardupilot" else "AUTO.LOITER")

@@ -150,7 +150,7 @@ def test_trail_discs_lie_inside_the_band_behind_the_target() -> None:
 
 def test_trail_sets_the_program_band() -> None:
     st = PlannerSettings(d_min_m=8.0, d_max_m=30.0, horizon=20, robust_band="trail",
-                         robust_lead_s=1.0)
+                         robust_lead_s=1.0, grid="uniform")  # the band per slot, as read below
     sub = SubProblem(st, VehicleModel(), horizon=20)
     fc = _straight_forecast(20, st.slot_s, 11.0)
     q0, v0 = np.array([-20.0, 0.0, 102.0]), np.array([11.0, 0.0, 0.0])

@@ -122,12 +122,13 @@ def test_without_the_rejoin_the_far_start_is_the_scas():
 
 
 def test_a_cold_start_budget_stops_the_sca_early_with_a_usable_plan():
+    st = dataclasses.replace(ST, grid="uniform")  # the grid whose cold start runs long
     state = MonitorState(0.0, np.array([-10.0, 0.0, 102.0]), TARGET_V, VEH.battery.capacity_j)
-    free = MpcPlanner(ST, VEH).step(state, _forecast(0.0))
+    free = MpcPlanner(st, VEH).step(state, _forecast(0.0))
     assert free.iterations >= 50  # the unbudgeted cold start runs long on this problem
-    bounded = MpcPlanner(ST, VEH).step(state, _forecast(0.0), cold_budget_s=0.3)
+    bounded = MpcPlanner(st, VEH).step(state, _forecast(0.0), cold_budget_s=0.3)
     assert bounded.status in (PlanStatus.DEADLINE, PlanStatus.CONVERGED)
     assert 1 <= bounded.iterations < min(free.iterations, COLD_START_MAX_ITER)
-    assert score_plan(bounded.plan, state, _forecast(0.0), ST, VEH).feasible(1e-6)
+    assert score_plan(bounded.plan, state, _forecast(0.0), st, VEH).feasible(1e-6)
     with pytest.raises(ValueError, match="cold_budget_s"):
-        MpcPlanner(ST, VEH).step(state, _forecast(0.0), cold_budget_s=-1.0)
+        MpcPlanner(st, VEH).step(state, _forecast(0.0), cold_budget_s=-1.0)
