@@ -7,7 +7,6 @@ import asyncio
 import math
 import os
 import shutil
-import signal
 import socket
 import struct
 import subprocess
@@ -29,6 +28,7 @@ from support.sim_link import (  # noqa: E402
     command_long,
     free_port,
     gcs_link,
+    interrupt,
     local_of,
     recv,
     set_param,
@@ -184,14 +184,7 @@ class MavproxyProcess:
         self.proc.stdin.flush()
 
     def stop(self) -> str:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
-        self._reader.join(2.0)
+        interrupt(self.proc, self._reader)
         return "\n".join(line for _, line in self.lines)
 
 

@@ -33,6 +33,18 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
         return s.getsockname()[1]
 
 
+def interrupt(proc: subprocess.Popen, reader: threading.Thread) -> None:
+    """SIGINT ``proc`` (a clean stop), SIGKILL it after 10 s, then let its reader finish."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5.0)
+    reader.join(2.0)
+
+
 class SimProcess:
     """``python -m service.cli sim ...``; waits for the ready line, stops with SIGINT."""
 
@@ -66,14 +78,7 @@ class SimProcess:
         return self.proc.poll() is None
 
     def stop(self) -> int | None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
-        self._reader.join(2.0)
+        interrupt(self.proc, self._reader)
         self._stderr.close()
         return self.proc.returncode
 
