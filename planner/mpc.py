@@ -36,10 +36,7 @@ FEASIBILITY_TOL = 1e-6
 # the tracking warm start built afresh (no previous plan: it follows the forecast at the
 # present offset, inside the band), and the better plan on the slot's exact problem is
 # kept. The SCA linearises at its warm start, and a previous plan that has turned away
-# from the target can hold every later plan there: on stop-and-go (seed 1, t = 26 s)
-# the shifted warm start gave 33.4 m of band slack and 218,735 J after one iteration,
-# 34.5 m after ten, the fresh tracking start 0 m and 2,729 J after one
-# (docs/manoeuvres.md, 2026-12-17).
+# from the target can hold every later plan there (docs/manoeuvres.md).
 SECOND_START_SLACK_M = 5.0
 
 

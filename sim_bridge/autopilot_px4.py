@@ -122,7 +122,7 @@ class Px4Mixin:
         a position alone straight at the point (navigateWaypoint), and a position with
         a full velocity along the line through the point in the velocity's direction
         (navigatePathTangent); a velocity without a position does not fly a fixed-wing
-        (PX4 issues 26312, 19078): the sim keeps the previous target. Each new setpoint
+        (github.com/PX4/PX4-Autopilot/issues/26312 and /19078): the sim keeps the previous target. Each new setpoint
         resets the cruise speed to FW_AIRSPD_TRIM (cruising_speed = NAN there)."""
         if not frame_ok:
             return

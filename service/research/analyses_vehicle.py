@@ -248,7 +248,7 @@ def _manoeuvres(runs: dict[str, Flown], plan: Sizes):
     ok = [r["in_band_share"] >= 0.98 and r["worst_over_d_max"] <= 1.2 for r in rows.values()]
     flown_s = min((f.log.slots * f.log.slot_s for f in runs.values()), default=0.0)
     claims = [Claim(
-        "issue 14", "(not the paper's) with the IMM forecast the monitor keeps the band in "
+        "manoeuvres", "(not the paper's) with the IMM forecast the monitor keeps the band in "
         ">= 98 % of the slots and within 1.2 d_max of a target with sharp corners, stops "
         "and reversals",
         "; ".join(f"{k}: in band {pct(r['in_band_share'])}, worst "
