@@ -122,8 +122,9 @@ class Px4Mixin:
         a position alone straight at the point (navigateWaypoint), and a position with
         a full velocity along the line through the point in the velocity's direction
         (navigatePathTangent); a velocity without a position does not fly a fixed-wing
-        (github.com/PX4/PX4-Autopilot/issues/26312 and /19078): the sim keeps the previous target. Each new setpoint
-        resets the cruise speed to FW_AIRSPD_TRIM (cruising_speed = NAN there)."""
+        (github.com/PX4/PX4-Autopilot/issues/26312 and /19078): the sim keeps the
+        previous target. Each new setpoint resets the cruise speed to FW_AIRSPD_TRIM
+        (cruising_speed = NAN there)."""
         if not frame_ok:
             return
         self._note_setpoint(t_s)  # any setpoint is proof of life for offboard
