@@ -1,12 +1,5 @@
-"""The planner's time grid: which stages the convex subproblem (19) plans on, and the
-exact maps between its stages and the uniform slot grid of the returned plan.
-
-A stage is a whole number of slots flown with one constant acceleration, so a stage's
-end state is the exact integration of (1a)-(1b) over its length and the plan sampled
-on the slots (``to_uniform``) passes through every stage point. ``graded`` stages
-start at one slot and lengthen with the lead: a stage starting ``s`` slots ahead lasts
-``min(coarse_slots, 1 + s // fine_slots)`` slots (docs/planner.md). No I/O.
-"""
+"""The planner's time grid: the stages subproblem (19) plans on, and the exact maps
+between its stages and the uniform slot grid of the returned plan (docs/planner.md)."""
 
 from __future__ import annotations
 

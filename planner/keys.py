@@ -1,18 +1,7 @@
 """The one loader of every TOML table (scenario files and the daemon's config).
 
-A section is a frozen dataclass whose fields are declared with ``key``: default, a
-one-line doc, and the value's range, choices or format check, ONCE. ``check_fields``
-(called by a section's ``__post_init__``) checks and converts every field against its
-annotation and rules, so a section built from code is checked like one read from a
-file; ``build`` makes a section from a mapping (a TOML table) whose keys are the
-fields' ``file_key`` names, refusing unknown keys; ``reference`` renders the key table
-that docs/deploy.md and docs/scenarios.md embed. Pure computation, no I/O.
-
-Types: ``bool`` is not an integer, an integer is accepted for a float, NaN and
-infinities are refused, ``X | None`` may be left unset, ``tuple[X, ...]`` is an array,
-an enum is one of its string values. Every failure is a ``SettingsError`` whose
-message is one line ``section.key: what is wrong``.
-"""
+Each key is declared once (default, doc, rules) and checked the same from code or file;
+``reference`` renders the key tables of the docs (docs/scenarios.md, *Rules*)."""
 
 from __future__ import annotations
 

@@ -1,11 +1,6 @@
 """The planner-only closed-loop mission (Algorithm 1 slot by slot) and the offline
-variant (L = N, perfect knowledge), on the exact discrete model. No I/O.
-
-Each slot: forecast the target, plan, apply the first acceleration through the exact
-dynamics (1a)-(1b), and book energy with the EXACT power and harvest models. All
-figures a caller derives from the returned log are thus on the true target and the
-exact model, whatever approximations the planner used.
-"""
+variant (L = N, perfect knowledge), flown and booked on the exact model and the true
+target. No I/O."""
 
 from __future__ import annotations
 

@@ -1,32 +1,7 @@
 """Power models: exact fixed-wing propulsion, its convex surrogate, solar harvest,
 battery bookkeeping and the rotary-wing comparison model. Pure numpy.
 
-Exact propulsion (point mass, lift perpendicular to the velocity, thrust along it).
-The force balance along the velocity, (7a) generalised to 3-D, gives
-
-    F V = D V + m g v_z + m a.v,   D = c1 V^2 + c2 n^2 / V^2,
-
-where n is the TRUE load factor L / (m g). Lift must supply the part of
-w = a + g e_z that is perpendicular to the velocity, so
-
-    n^2 g^2 = |w|^2 - (w.v)^2 / V^2.
-
-In level unaccelerated flight n = 1; in a straight climb n = cos(theta); in a level
-turn n = sqrt(1 + a^2/g^2), the special cases the paper combines.
-
-Convex surrogate. Lift is the part of w = a + g e_z perpendicular to v, and the
-orthogonal projection is the closest point: |w_perp|^2 = min_lambda |w - lambda v|^2.
-So for ANY fixed lambda, and any zeta <= V,
-
-    c2 n^2 / V <= c2 |a + g e_z - lambda v|^2 / (g^2 zeta),
-
-a quadratic-over-linear of an affine map of (a, v, zeta): jointly convex, a true
-upper bound everywhere, and tight at the SCA point when lambda = w.v / |v|^2 there
-("projection" bound, the default). The paper's (9) bounds n^2 by
-cos^2(theta) + |a|^2/g^2 instead, which is NOT a bound when lift must also
-accelerate the aircraft upwards (a pull-up, where n^2 = (1 + a/g)^2); it is kept as the
-option "paper" (with the slack xi <= V^3 of (14d) for the cos^2 term).
-"""
+The load factor and the projection bound are derived in docs/model.md."""
 
 from __future__ import annotations
 

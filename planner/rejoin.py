@@ -1,10 +1,7 @@
 """Rejoining the distance band from far outside it: a guidance plan, not the SCA.
 
-``rejoin_plan`` closes on the nearest band point at a speed from which the monitor can
-still stop at the braking it is allowed after the airspeed loop's lag; ``RejoinGate``
-decides when it takes over from the SCA and hands back. Why a point-mass SCA overshoots
-here: docs/daemon.md, *Timing*.
-"""
+``rejoin_plan`` closes at a speed the monitor can still brake from; ``RejoinGate``
+hands over to and back from the SCA (why: docs/daemon.md, *Timing*)."""
 
 from __future__ import annotations
 

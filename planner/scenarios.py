@@ -1,12 +1,7 @@
 """Scenarios: a mission described by plain data (a TOML table), parsed without I/O.
 
-Reading files is the caller's business (service/scenario_files.py); this module only
-turns a mapping into typed, validated settings. Every value is checked against its
-field's annotated type and rules (``planner.keys.build``), the ``[scenario]`` table
-included: nothing is coerced (``seed = 1.7`` is an error, not seed 1), non-finite
-numbers are rejected, and unknown keys are errors that name the section and key.
-Keys follow the unit-suffix convention of planner/settings.py (``battery_J``).
-"""
+Turns a mapping into typed, validated settings through ``planner.keys.build``; reading
+files is service/scenario_files.py's job (rules: docs/scenarios.md)."""
 
 from __future__ import annotations
 

@@ -1,15 +1,7 @@
 """What to command now, given a plan: the pure ``plan -> setpoint`` step.
 
-A plan is a piecewise-constant-acceleration trajectory that starts at ``t0_s`` (the
-start of the slot it was planned for) with states every ``slot_s``. The daemon
-executes it while the next plan is being computed, so it needs the reference at an
-arbitrary time: ``reference_at(plan, t0_s, slot_s, t_s)`` evaluates the plan exactly
-(the dynamics (1a)-(1b) within a slot), holding the last velocity after the horizon.
-``setpoint_from_plan`` adds the measured command latency (what is sent now takes
-effect ``latency_s`` later) and a finite check: it never returns a NaN.
-
-Frame: x east, y north, z up, metres about home; times in seconds on one clock.
-"""
+Evaluates a plan exactly at any time, adds the command latency, never returns a NaN
+(docs/planner.md, *Setpoints from a plan*)."""
 
 from __future__ import annotations
 

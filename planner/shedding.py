@@ -1,11 +1,5 @@
-"""Load shedding for the real-time planner: which grid level to plan the next slot on,
-from the measured cost of the last slots against the slot's time budget.
-
-Level 0 is the grid in force; each higher level is a coarser grid (planner/grid.py
-``shed_grids``). Under sustained overload the planner moves one level up; once the
-slots' cost, scaled to the finer grid by its stage count, stays well inside the budget,
-it moves one level back. No I/O; the clock is the caller's.
-"""
+"""Load shedding for the real-time planner: which grid level plans the next slot,
+from the last slots' measured cost against the slot's budget (docs/planner.md)."""
 
 from __future__ import annotations
 

@@ -1,38 +1,7 @@
-"""Mission summary: what a flown ``MissionLog`` achieved, measured honestly. Pure numpy.
+"""Mission summary: what a flown ``MissionLog`` achieved, recomputed from its states
+with the exact models and the true target. Pure numpy.
 
-Everything is recomputed from the log's state arrays with the EXACT models of
-``planner.power`` and the TRUE target positions, never from the planner's surrogate.
-
-Conventions (K slots, rows 0..K of the log; row k is the state at t = k delta):
-
-* Slot k (k = 0..K-1) flies from row k to row k+1 under acceleration a_k.
-* Propulsion power of slot k: fixed wing ``P_k = max(0, F V)`` at (v_k, a_k)
-  (``propulsion_power_w`` in mode ``clip``); rotary wing ``rotary_power_w(|v_k,xy|,
-  v_k,z)``, also clipped at 0. ``energy_used_J`` is always this figure: no mode lets
-  a descent count as energy saved. When the scenario's ``planner.power_mode`` is not
-  ``clip``, the mode's own figure is reported beside it as ``energy_mode_J`` (the
-  battery trace of the log follows the mode).
-* Mechanical energy change, ``mechanical_energy_change_J``: m g (z_K - z_0) +
-  m/2 (|v_K|^2 - |v_0|^2), end minus start. A run that ends higher or faster has
-  stored that much of ``energy_used_J``.
-* Harvest of slot k: ``P_s(z_k + home_alt_m)`` of (5), z the height above home and
-  home_alt_m the home's altitude AMSL (zero with ``solar.enabled = false``).
-* Disguise of slot k, eq. (3) evaluated at the slot's END row on the true target b:
-  ``f_k = mu1 |q_{k+1,xy} - b_{k+1,xy}|^2 + mu2 (z_{k+1} - z_k)^2``  (m^2).
-* Objective, (11a): ``objective_J = sum_k (P_k - f_k) delta = energy_used_J - delta *
-  disguise_m2``; the paper adds m^2 to W, i.e. its weights mu carry units W/m^2.
-* State bounds (speed, pitch, distance, altitude) are checked on rows 1..K, the rows the
-  planner chose (row 0 is the given start); acceleration on slots 0..K-1. Each
-  violation is the largest excess over the exact bound, 0.0 when none.
-* ``model_check`` compares the log's vectorised booking (positions from one rollout of
-  the flown accelerations, battery from this module's per-slot power and harvest)
-  with the state the slot loop integrated one ``planner.mission.advance`` at a time
-  (``MissionLog.position_loop_m`` / ``battery_loop_j``); ``None`` for a log without
-  that record.
-
-``SUMMARY_SCHEMA_VERSION`` is written as ``schema_version`` (compatibility rule:
-docs/formats.md).
-"""
+Conventions: docs/model.md, *What a mission summary measures*."""
 
 from __future__ import annotations
 

@@ -1,10 +1,6 @@
-"""First-order Taylor lower bounds (15a)-(15c) of the convex functions whose
-super-level sets the program needs: each returns (gradient, constant) so that
-gradient . x + constant <= f(x) for every x, with equality at the reference point.
-
-(15c) uses the corrected gradient (q_ref - b) / |q_ref - b| (model-notes item 1;
-the paper prints q_ref / |q_ref - b|, which is not a bound).
-"""
+"""First-order Taylor lower bounds (15a)-(15c) for the program's super-level sets:
+each returns (gradient, constant), exact at the reference point; (15c) uses the
+corrected gradient (docs/model.md)."""
 
 from __future__ import annotations
 

@@ -1,21 +1,5 @@
-"""Warm starts for a slot's solve: the previous plan, shifted, with a tail that stays
-inside the bounds.
-
-The plain warm start (``MpcPlanner.warm_start``) shifts the previous plan's
-accelerations and appends zero acceleration: flown from the new state, the appended
-straight line leaves the distance band and the altitude range as soon as the target
-turns or the plan ends in a climb, and the band slack (200 J per metre) then dominates
-the slot's objective. ``tracking_warm_start`` instead builds a reference trajectory
-(the previous plan's states for the slots it covers, then points that follow the
-target forecast at the plan's last offset from it, projected into the band and the
-altitude range) and flies it with a feedback law (feed-forward acceleration plus a
-critically damped position/velocity correction) under the hard bounds: acceleration
-ball, speed range, climb and dive limits, altitude range. The result is feasible for
-the dynamics and those bounds by construction, and in a loop whose state follows the
-previous plan exactly (the planner-only mission) its first part equals the shifted plan.
-A measured state that has drifted off the previous plan is pulled back onto it instead
-of being extrapolated.
-"""
+"""Warm starts for a slot's solve: the previous plan shifted with a tail that stays
+inside the bounds (docs/planner.md, *Warm starts*)."""
 
 from __future__ import annotations
 

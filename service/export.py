@@ -1,27 +1,5 @@
-"""``shadowwing export RECORD --format rerun|mcap``: a flight record for robotics viewers.
-
-The input is the daemon's flight record (``service.daemon.record``: JSON lines, a
-header, one ``slot`` line per control slot, a footer with the summary), all positions
-in the planner's frame (x east, y north, z up, metres about home). Both outputs keep
-that frame (named ``enu``) and stamp every message with the slot's Unix time ``t_s``.
-
-* **Rerun** (``.rrd``, rerun-sdk): timeline ``flight`` (timestamps); entities
-  ``world/monitor`` and ``world/target`` (points), ``world/monitor/path`` and
-  ``world/target/path`` (the flown paths so far), ``world/plan`` (the plan adopted in
-  that slot, a line strip), ``world/forecast``; scalars under ``metrics/`` (distance,
-  altitude, airspeed, battery, plan latency, deadline misses); the engagement state and
-  each command as ``log`` text.
-* **MCAP** (``.mcap``, mcap): JSON messages with JSON-Schema channels (encoding
-  ``jsonschema``), which Foxglove opens: ``/monitor/pose`` and ``/target/pose``
-  (``foxglove.PoseInFrame``), ``/plan`` (``foxglove.PosesInFrame``), ``/metrics``
-  (flat numbers for plots), ``/slot`` (the record line as written), ``/header`` and
-  ``/footer`` once. The Foxglove schema names and field layout (timestamp {sec, nsec},
-  frame_id, pose {position, orientation}) follow Foxglove's published message schemas;
-  the JSON Schemas here are written for this file.
-
-Both writers are optional (``pip install 'shadowwing[viz]'``); a missing one is a clear
-error, not a traceback.
-"""
+"""``shadowwing export RECORD --format rerun|mcap``: a flight record for robotics
+viewers, in the planner's frame (entities and channels: docs/dashboard.md)."""
 
 from __future__ import annotations
 

@@ -1,18 +1,5 @@
-"""The I/O edge of ``shadowwing plan`` and ``shadowwing experiments``: load the scenario,
-run the computation (planner.mission / service.research.experiments), write the files.
-
-``plan`` writes into ``--out DIR``:
-  trajectory.csv   one row per slot plus the end state (planner.summary.TRAJECTORY_COLUMNS)
-  trajectory.meta.json   its sidecar: schema_version, columns and their units
-  summary.json     planner.summary.summarize() plus the run's inputs (with schema_version)
-  trajectory_3d.png, relative_2d.png, battery.png, per_slot.png   (unless --no-plots;
-  without matplotlib the rest is written and a warning names the extra to install)
-``experiments`` writes its figures, ``results.json`` and ``report.md`` into ``--out DIR``
-(it needs matplotlib: without it, exit 2 before any mission flies).
-
-Exit codes: 0 success, 2 bad input (unknown scenario, bad TOML, bad option values).
-The versioning rule of these files is in docs/formats.md.
-"""
+"""The I/O edge of ``shadowwing plan`` and ``shadowwing experiments``: load the
+scenario, run the computation, write the files (docs/scenarios.md, docs/formats.md)."""
 
 from __future__ import annotations
 

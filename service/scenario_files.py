@@ -1,11 +1,5 @@
-"""Scenario files: the edge where TOML text becomes a typed ``Scenario``.
-
-A scenario is named either by a built-in name (a TOML file shipped in
-``service/scenarios/``, e.g. ``paper-linear``) or by a path to a ``.toml`` file. Parsing
-and validation are ``planner.scenarios.scenario_from_mapping``'s job; this module only
-reads bytes and turns every failure into one ``ScenarioError`` that names the file and,
-where there is one, the offending section and key.
-"""
+"""Scenario files: the edge where TOML text (a built-in name or a path) becomes a
+typed ``Scenario``; every failure is one ``ScenarioError`` naming the file and key."""
 
 from __future__ import annotations
 

@@ -1,36 +1,5 @@
-"""Airframe presets for the simulator's fixed-wing plant. Pure data, no I/O.
-
-The planner optimises over its own point mass (planner.settings.FixedWingSettings); the
-simulator flies an airframe of its own (sim_bridge.plant), described here: drag polar,
-stall, thrust, roll and path-angle dynamics, battery. Drag is the paper's form
-D = c1 V^2 + c2 n^2 / V^2 with n the true load factor, so the plant's thrust power T V
-equals the paper's exact F V (planner.power.thrust_power_w) for the same motion.
-
-Two presets (``AIRFRAMES``):
-
-* ``small-uav`` (default of ``shadowwing sim``): ArduPilot's built-in SITL plane
-  (libraries/SITL/SIM_Plane.cpp and SIM_Plane.h, ArduPilot 4.7.0-dev): 2.0 kg; wing area
-  0.45 m^2, span 1.88 m, Oswald factor 0.9 (the last_letter "skywalker_2013" numbers the
-  SITL model uses); maximum thrust m g / hover_throttle = 2 * 9.80665 / 0.7 = 28.0 N,
-  linear in throttle (SIM_Plane.cpp scales full throttle to that force). Drag: the SITL's
-  parasitic c_drag_p = 0.1 and the polar's induced drag, c1 = rho S C_D0 / 2 and
-  c2 = 2 m^2 g^2 / (rho S pi e AR), taken at the density of the SITL's flight altitude
-  (ISA at 684 m, CMAC home 584 m + 100 m: 1.147 kg/m^3; the SITL forms its forces from
-  the EAS): c1 = 2.58e-2 kg/m, c2 = 67.1 kg m^3 s^-4, 6.1 N at 15 m/s, the 22 % throttle
-  the SITL cruises at (20 % in the recorded traces). Lift: C_L = 0.56 + 6.9 alpha
-  (c_lift_0, c_lift_a), for the reported pitch. Stall: C_L,max = 1.2 assumed (the SITL's
-  curve reaches 3.8 before it stalls, which no real wing does), 1 g stall speed
-  sqrt(2 m g / (rho S C_L,max)) = 8.0 m/s, below ArduPlane's AIRSPEED_MIN of 10 m/s.
-  Roll: first-order lag 0.5 s; rate limit 180 deg/s.
-  Battery: 4S 5000 mAh LiPo, 14.8 V * 5 Ah = 74 Wh = 266.4 kJ.
-* ``paper``: the paper's Table I airframe (planner.settings.FixedWingSettings): 4 kg,
-  c1 = 9.26e-4 kg/m, c2 = 2050 kg m^3 s^-4, g = 9.8, speeds 4..30 m/s (Table I's v_min
-  taken as the 1 g stall speed), bank limit 55 deg. The paper gives no thrust or
-  attitude dynamics; the preset assumes 40 N of thrust (thrust-to-weight 1.0, enough for
-  the planner's climb limit sin(theta) = 0.7 at cruise), a 0.7 s roll lag at 90 deg/s,
-  and a 6S 5000 mAh pack (22.2 V * 5 Ah = 111 Wh = 399.6 kJ). The paper's 4000 J stays
-  the planner's mission setting (planner.settings.BatterySettings), not this battery.
-"""
+"""Airframe presets for the simulator's fixed-wing plant (``small-uav``, ``paper``).
+Pure data; numbers and sources in docs/simulator.md, *Airframe and plant*."""
 
 from __future__ import annotations
 

@@ -1,40 +1,7 @@
 """The simulated fixed-wing autopilot: modes, commands, failsafes. Pure state machine.
 
-No sockets and no pymavlink: sim_bridge.mavlink_endpoint decodes the wire and calls
-the ``on_*`` / ``command`` methods with plain numbers, positions already converted to
-the local frame (x east, y north, z up, metres about home). Every call takes the sim
-time ``t_s``. ``tick(t_s, state)`` runs the active mode and returns the plant command.
-
-Two flavours (``flavor``):
-
-* ``ardupilot`` (ArduPlane): every mode of wire.modes.ARDUPLANE_MODES is accepted; the
-  stick modes fly as with centred sticks (course and entry altitude held at cruise;
-  FBWB and CRUISE hold the entry altitude), CIRCLE banks at ROLL_LIMIT_DEG / 3 where it
-  is. MISSION_ITEM_INT with current = 2 is a guided waypoint (GUIDED only). In GUIDED,
-  SET_POSITION_TARGET_GLOBAL_INT changes only the altitude (only the Z_IGNORE bit is
-  honoured; a non-global frame is dropped with a STATUSTEXT);
-  SET_POSITION_TARGET_LOCAL_NED only offsets the altitude, only in LOCAL_OFFSET_NED;
-  MAV_CMD_DO_REPOSITION flies to the point and circles it;
-  GUIDED_CHANGE_SPEED/ALTITUDE/HEADING in GUIDED only (a speed outside
-  AIRSPEED_MIN..MAX is DENIED, as ArduPlane does); SET_ATTITUDE_TARGET roll/pitch and
-  thrust overrides lapse 3 s after the last message.
-* ``px4``: custom_mode = main << 16 | sub << 24; OFFBOARD (main 6) is accepted with one
-  setpoint newer than COM_OF_LOSS_T (offboardCheck.cpp); a position setpoint is flown
-  straight at and through (no loiter about it), a position with a velocity along the
-  line through it, attitude + thrust directly, always at FW_AIRSPD_TRIM (see
-  ``_px4_setpoint``); velocity-only setpoints are ignored; when the stream stops for
-  COM_OF_LOSS_T the COM_OBL_RC_ACT action runs (without RC in the sim, 0-2 end in Hold).
-  MAV_CMD_DO_ORBIT loiters (AUTO.LOITER) as the navigator flies it.
-
-Both: arming/disarming (no disarm in flight unless forced), takeoff, RTL (fly home and
-circle), and RTL when the battery reaches the reserve if BATT_FS_LOW_ACT /
-COM_LOW_BAT_ACT is set (the real defaults, 0, only warn); the failsafe latches until
-disarm. Parameter defaults are the real autopilots' (``default_params``).
-
-The shared logic (modes, arming, the loop, failsafes, the limits guidance flies with) is
-here; each firmware's own lives in sim_bridge/autopilot_ardupilot.py and
-sim_bridge/autopilot_px4.py (mixins), the shared names in sim_bridge/autopilot_common.py.
-"""
+Shared logic here, each firmware's in autopilot_ardupilot.py / autopilot_px4.py
+(behaviour and sources: docs/simulator.md, *Protocol behaviour*)."""
 
 from __future__ import annotations
 

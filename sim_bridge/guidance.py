@@ -1,39 +1,6 @@
-"""Guidance of the simulated autopilot: navigation targets -> bank, flight-path angle and
-thrust for sim_bridge.plant. Pure computation (it keeps a little filter state).
-
-Frame: x east, y north, z up (metres about home), as in sim_bridge.plant.
-
-Lateral, after ArduPlane (libraries/AP_L1_Control/AP_L1_Control.cpp, the L1 law of Park,
-Deyst and How 2004 with ArduPilot's PD circle tracking; ArduPlane/Attitude.cpp for the
-bank limits), written anew here:
-
-* ``loiter``: outside the circle the capture law steers at the centre (lateral
-  acceleration K_L1 Vg^2 / L1 sin(Nu), K_L1 = 4 zeta^2, L1 = zeta P Vg / pi); on it a PD
-  law on the radial error (gains (2 pi / P)^2 and 4 pi zeta / P) plus the centripetal
-  term; the switch happens where the two demands cross. P = NAVL1_PERIOD, zeta =
-  NAVL1_DAMPING. The radius is scaled by EAS2TAS^2 as ArduPlane does (LIM_BANK 0).
-  "Fly to the point, then circle it" is this one law.
-* ``line``: L1 track of a straight line (PX4 offboard's path tangent here).
-* ``course``: L1 heading hold (2 sin(Nu) Vg sqrt(2) pi / P), for TAKEOFF and the manual
-  modes.
-* ``course_p``: GUIDED_CHANGE_HEADING (ArduPlane/mode_guided.cpp): bank = GUIDED_P *
-  course error (proportional only: 50 deg of bank per rad, 0.87 deg per deg), within
-  atan(accel limit / g) and the roll limit.
-* ``bank``: a commanded bank (SET_ATTITUDE_TARGET).
-
-The L1 lateral acceleration becomes a bank atan(a / g) cos(pitch), then every mode is
-clipped to the roll limit (ROLL_LIMIT_DEG / FW_R_LIM) and to the stall-prevention limit
-of ArduPlane's update_load_factor: n <= (EAS / AIRSPEED_MIN)^2, i.e. bank <= acos(1/n),
-25 deg when that n is below 1.
-
-Longitudinal: sim_bridge.tecs (ArduPilot's TECS, libraries/AP_TECS/AP_TECS.cpp) turns
-the height and equivalent-airspeed demands into a pitch and a throttle demand; the pitch
-becomes a flight-path-angle command less the present angle of attack and the throttle a
-thrust (linear in throttle, as ArduPilot's SITL plane, SIM_Plane.cpp). TECS reads the
-airspeed sensor (``PlantState.pitot_airspeed_m_s``) as the EAS, the climb rate of the
-navigation solution and the along-track acceleration. A climb rate commanded with the
-altitude (GUIDED_CHANGE_ALTITUDE param3, AUTO.LAND) slews the height fed to TECS.
-"""
+"""Guidance of the simulated autopilot: navigation targets -> bank, flight-path angle
+and thrust for sim_bridge.plant, after ArduPlane's L1 and TECS (docs/simulator.md,
+*Guidance*)."""
 
 from __future__ import annotations
 

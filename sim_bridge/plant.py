@@ -1,41 +1,6 @@
 """Fixed-wing plant for the simulator: an airframe model of its own (not the planner's
-point mass). Pure computation, no I/O.
-
-Frame: x east, y north, z up, metres about home (ground level at home is z = 0).
-
-State: position, airspeed V (true, air-relative), heading psi of the air velocity
-(clockwise from north), flight-path angle gamma, bank phi, thrust T, battery energy.
-Controls (``PlantCommand``): commanded bank, commanded flight-path angle, commanded
-thrust (N), motor on/off. Dynamics, in the wind-axis frame of a point mass with lift
-perpendicular to the air velocity and thrust and drag along it:
-
-* bank: first-order lag ``roll_tau_s`` toward the command, rate-limited to
-  ``roll_rate_max_deg_s``, within the airframe's ``bank_max_deg``;
-* flight-path angle: the command is followed with lag ``path_tau_s`` (rate-limited);
-  the lift this needs, n cos(phi) = cos(gamma) + V gamma_dot / g, is capped by the
-  stall, n <= (V / V_stall)^2, and by ``load_factor_max``. When the cap binds, lift is
-  short: the turn rate and the path-angle rate both follow from the lift that is there,
-  gamma_dot = g (n cos(phi) - cos(gamma)) / V, psi_dot = g n sin(phi) / (V cos(gamma));
-* along the path: m dV/dt = T - D - m g sin(gamma), D = c1 V^2 + c2 n^2 / V^2 (the
-  paper's drag with the true load factor), 0 <= T <= thrust_max_n, with a first-order
-  motor lag ``thrust_tau_s``;
-* position: the air velocity plus the steady wind and the gusts (first-order
-  Gauss-Markov per horizontal axis), so ground speed differs from airspeed in wind.
-
-Energy: the battery changes by the integral of harvest - P, with P = T V counted with
-planner.power.count_power (``power_mode``) and the harvest planner.power.solar_power_w
-at the plant altitude. T V equals the paper's exact F V (planner.power.thrust_power_w)
-of the plant's own velocity and acceleration; the state reports both so tests can check
-it. Integration: explicit midpoint (RK2) on internal sub-steps of ``internal_step_s``,
-the energy with the same midpoint rule, so the battery is the exact quadrature of the
-integrated trajectory. Energy is capped at the capacity and floored at zero; an empty
-battery drives no motor.
-
-Ground: on the runway (z = 0) the aircraft rolls along its heading (thrust minus
-parasitic drag minus rolling resistance), weightless wheels hold it against the wind,
-and it lifts off once airspeed reaches the airframe's liftoff speed with a climb
-commanded.
-"""
+point mass). Pure computation, no I/O (dynamics: docs/simulator.md, *Airframe and
+plant*)."""
 
 from __future__ import annotations
 

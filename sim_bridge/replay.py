@@ -1,14 +1,8 @@
-"""Replay of a recorded flight against the simulator's plant and autopilot, with the
-metrics that compare the two. Steps in-process, faster than real time.
+"""Replay of a recorded real-SITL flight through the simulator's plant and autopilot,
+and the metrics that compare the two (docs/simulator.md, *Altitude and airspeed
+against a real ArduPlane SITL*).
 
-A trace is a 10 Hz CSV of a flight against a real ArduPlane SITL (the columns of
-tests/data/arduplane-sitl/README.md). The replay starts the plant at the trace's state at
-t_s = 0 (position, velocity; the mode of that row) and sends the recorded commands through
-the autopilot's own command entry points, as sim_bridge.mavlink_endpoint does for MAVLink:
-SET_ATTITUDE_TARGET (roll only) every row with a roll, GUIDED_CHANGE_SPEED and
-GUIDED_CHANGE_ALTITUDE (height above home) when the held value changes, the mode change
-of ``cmd_event``. Usage: ``python -m sim_bridge.replay TRACE.csv [...] [--markdown]``.
-"""
+    python -m sim_bridge.replay TRACE.csv [...] [--markdown]"""
 
 from __future__ import annotations
 

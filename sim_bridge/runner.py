@@ -1,17 +1,6 @@
 """``shadowwing sim``: the plant, the autopilot, the MAVLink endpoint(s) and the target
-publisher, run together against a monotonic clock scaled by ``--speedup``.
-
-In-process use (tests, ``shadowwing demo``)::
-
-    from sim_bridge.runner import SimOptions, run_sim
-    with run_sim(SimOptions(flavor="px4", mavlink=["udpout:127.0.0.1:14540"])) as sim:
-        ...  # sim.state, sim.sim_time_s, sim.mode_name, sim.armed
-
-Everything runs on one worker thread (plus the target publisher's own thread), so the
-plant, the autopilot and the sockets need no locks; ``stop()`` ends the thread and
-closes every socket. ``main(args)`` adds SIGINT/SIGTERM handling and prints one
-``shadowwing sim: ready`` line on stdout once the endpoints are open.
-"""
+publisher on one worker thread, against a monotonic clock scaled by ``--speedup``
+(in-process use: docs/simulator.md, *Running it*)."""
 
 from __future__ import annotations
 

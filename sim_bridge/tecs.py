@@ -1,17 +1,6 @@
-"""The simulated autopilot's total-energy controller (TECS): height and airspeed demands ->
-pitch and throttle demands. Pure computation; one instance keeps the controller's state.
-
-Structure and defaults read from ArduPilot's libraries/AP_TECS/AP_TECS.cpp (written anew
-here, not copied): throttle controls the specific total energy (height and speed errors
-through a PD + integrator with a feed-forward from TRIM_THROTTLE and the demanded energy
-rate, roll compensation TECS_RLL2THR, slew THR_SLEWRATE); pitch controls the specific
-energy balance (TECS_SPDWEIGHT, damping TECS_PTCH_DAMP, integrators on the balance rate
-and the kinetic energy, rate limit TECS_VERT_ACC / V). The height demand is averaged over
-two samples, slewed at TECS_CLMB_MAX / TECS_SINK_MAX and lagged by TECS_HDEM_TCONST; the
-airspeed estimate is the second-order complementary filter (TECS_SPD_OMEGA) of the
-sensed airspeed and the along-track acceleration. PX4's TECS (src/lib/tecs) has the
-same energy split; it runs this structure with its own parameter names (``TecsParams``).
-"""
+"""The simulated autopilot's total-energy controller (TECS): height and airspeed
+demands -> pitch and throttle demands, after ArduPilot's AP_TECS.cpp (docs/simulator.md,
+*Guidance*)."""
 
 from __future__ import annotations
 

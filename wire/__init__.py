@@ -1,7 +1,4 @@
 """shadowwing wire: the formats both the daemon and the simulator speak.
 
-The track and telemetry JSON schemas and their codecs, Zenoh config helpers and key
-names, and the geodesy that turns geodetic and NED wire coordinates into the
-planner's local frame (x east, y north, z up, metres about a home origin). This
-package imports neither ``service`` nor ``sim_bridge``; both import it.
-"""
+Track and telemetry schemas and codecs, Zenoh config helpers, geodesy about a home, mode
+numbers and MAVLink 2 links; it imports neither ``service`` nor ``sim_bridge``."""

@@ -1,10 +1,6 @@
 """Geodetic <-> local frame conversions about a home origin, done once at the edges.
 
-The planner's frame is local-level ENU about ``Home``: x east and y north on the tangent
-plane at home (pymap3d, WGS-84), z the height above home (altitude AMSL minus home's).
-Heights are what autopilots fly and what altitude bounds mean; a tangent-plane z would sit
-d^2 / 2R below a constant altitude at distance d (7.8 m at 10 km). See docs/formats.md.
-"""
+x east and y north on home's tangent plane, z the height above home (docs/formats.md)."""
 
 from __future__ import annotations
 

@@ -1,10 +1,7 @@
-"""MAVLink 2 connections for the two MAVLink edges (the daemon's service/daemon/mavlink_io.py
-and the simulator's sim_bridge/mavlink_endpoint.py), without touching the environment.
+"""MAVLink 2 connections for the daemon's and the simulator's MAVLink edges.
 
-Each connection gets its own protocol object from the v20 dialect module instead of
-pymavlink's process-wide ``MAVLINK20`` switch (why: docs/design.md, *MAVLink 2 without
-the environment switch*). ``mavlink`` below is the v20 module, for the edges' names.
-"""
+Each connection gets its own v20 protocol object, not pymavlink's process-wide switch
+(docs/design.md, *MAVLink 2 without the environment switch*)."""
 
 from __future__ import annotations
 

@@ -1,11 +1,7 @@
 """MAVLink enum values the daemon and the simulator share, under their MAVLink names.
 
-The MAVLink edges import pymavlink and could read these from it; the simulator's
-autopilot (sim_bridge/autopilot.py) is pure by design and does not, so the numbers live
-here once, spelt exactly as in message_definitions/v1.0/common.xml and ardupilotmega.xml.
-tests/unit/test_mavlink_ids.py checks every name below against pymavlink's generated dialect
-(``pymavlink.dialects.v20.ardupilotmega``), so a typo or a renumbering fails there.
-"""
+Kept here so that the pure simulated autopilot needs no pymavlink; checked against
+pymavlink's dialect by tests/unit/test_mavlink_ids.py (docs/formats.md)."""
 
 from __future__ import annotations
 

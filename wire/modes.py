@@ -1,11 +1,7 @@
-"""Flight-mode numbers as they appear on the wire (HEARTBEAT.custom_mode and
-MAV_CMD_DO_SET_MODE), for both flavours, shared by the daemon and the simulator.
+"""Flight-mode numbers as they appear on the wire, for ArduPlane and PX4.
 
-ArduPlane: custom_mode is the mode number (ArduPlane/mode.h, enum Mode::Number).
-PX4: custom_mode = main_mode << 16 | sub_mode << 24 (src/modules/commander/px4_custom_mode.h);
-MAV_CMD_DO_SET_MODE takes param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED (1), param2 = main
-mode, param3 = sub mode.
-"""
+HEARTBEAT.custom_mode and MAV_CMD_DO_SET_MODE encodings of both flavours
+(docs/formats.md, *Flight modes on the wire*)."""
 
 from __future__ import annotations
 

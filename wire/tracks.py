@@ -1,10 +1,7 @@
-"""The track wire format: JSON payloads on the Zenoh key ``shadowwing/tracks/<target_id>``.
+"""The track wire format: JSON payloads on ``shadowwing/tracks/<target_id>``.
 
-Pure (no zenoh): the simulated target encodes with ``encode_track``, the daemon decodes
-with ``decode_track``; both validate against ``wire/schemas/track.schema.json``, and any
-malformed payload raises ``TrackError``. What decoding rejects beyond the schema, and
-the versioning: docs/formats.md.
-"""
+Pure encode / decode against wire/schemas/track.schema.json; a malformed payload raises
+``TrackError`` (what is rejected, and the versioning: docs/formats.md)."""
 
 from __future__ import annotations
 

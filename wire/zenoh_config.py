@@ -1,11 +1,7 @@
 """Build a Zenoh session config: from a JSON5 file, or explicit endpoints on loopback.
 
-Without a file the config is peer mode with multicast scouting and gossip OFF, so a
-session only talks to the endpoints it is told about (the Zenoh default scouts the LAN
-and listens on every interface). Endpoints given explicitly override the file's.
-With neither a file nor endpoints, the session listens on ``DEFAULT_LISTEN``
-(loopback); the other side then connects to it. The daemon mirrors this function.
-"""
+Without a file: a peer with scouting and gossip off (docs/formats.md, *Zenoh session
+configs*)."""
 
 from __future__ import annotations
 

@@ -1,13 +1,5 @@
-"""``shadowwing run``: assemble the daemon's components, run them, shut them down.
-
-Start order: the planner worker (a spawned process: before any I/O thread exists),
-the flight record, MAVLink, Zenoh, then the control loop; ``READY=1`` goes to systemd
-once the loop runs, and the loop's slot task pings the systemd watchdog, so a hung
-loop is restarted. SIGTERM / SIGINT stop the loop and then every component in
-reverse order, each guarded so that one failing still lets the others shut down; the
-flight record is closed last (fsynced). A summary of the run goes to the log and,
-with a record directory, to ``daemon_summary.json`` beside the record.
-"""
+"""``shadowwing run``: assemble the daemon's components, run them, shut them down
+(start and stop order: docs/daemon.md, *Lifecycle*)."""
 
 from __future__ import annotations
 

@@ -1,18 +1,7 @@
 """The daemon's TOML config: loading, file paths and the signing key file, output.
 
-Every section is a frozen dataclass whose keys are declared once with
-``planner.keys.key``: the daemon's own sections in service/daemon/config_sections.py,
-the planner's ([planner], [fixed_wing], [solar], [battery]) in planner/settings.py, the
-same declarations a scenario file is loaded with. ``planner.keys.build`` checks every
-value (``bool`` is not an integer, an integer is accepted for a float, NaN and
-infinities are refused, a ``float | None`` key left out stays unset), its range and
-the rules between keys; every failure is one ``ConfigError`` whose message is a single
-line ``<file>: <section>.<key>: <what is wrong>``. ``explain`` renders the same
-declarations as the key reference of docs/deploy.md and ``check-config --explain``.
-
-Relative file names (``zenoh.config_file``, ``mavlink.signing_key_file``) are resolved
-against the config file's folder by ``load_config``.
-"""
+Keys are declared once with ``planner.keys.key``; every failure is one ``ConfigError``
+line naming the file and key (docs/deploy.md)."""
 
 from __future__ import annotations
 

@@ -1,19 +1,5 @@
-"""The flight record: append-only JSON lines, one per slot, flushed every slot.
-
-``DIR/record.jsonl`` starts with a header line (``kind = "header"``: the running config,
-the home, the envelope) and then holds one ``kind = "slot"`` line per control slot:
-the vehicle state, the latest track, the forecast, the plan when a new one arrived,
-the commands sent and the timings, all in the planner's frame (x east, y north, z up,
-metres about home). Non-finite numbers are written as null. Every line is flushed
-when written (a crash loses at most the line being written) and the file is fsynced
-every ``fsync_every_s``; ``read_record`` skips a torn last line.
-
-``record_to_mission_log`` turns a record into the planner's ``MissionLog`` (the flown
-slots: measured position and velocity, the latest track as the target, the measured
-battery), so the summary and plotting code of ``shadowwing plan`` reads it. Power and
-harvest are not measured on the wire: they are left NaN, and the summary's energy
-figures come from the planner's exact model on the flown (v, a).
-"""
+"""The flight record: append-only JSON lines, one per slot, flushed every slot, and
+its reader into a ``MissionLog`` (docs/daemon.md, *Flight record*)."""
 
 from __future__ import annotations
 

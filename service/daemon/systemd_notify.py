@@ -1,16 +1,7 @@
 """sd_notify(3) without libsystemd: one datagram to ``$NOTIFY_SOCKET``.
 
-systemd (Type=notify) passes the path of an AF_UNIX datagram socket in NOTIFY_SOCKET; a
-name starting with '@' is in the abstract namespace (the '@' becomes a NUL byte). The
-payload is newline-separated ``KEY=VALUE`` assignments: READY=1, STOPPING=1,
-WATCHDOG=1, STATUS=<text>. With WatchdogSec= set, systemd exports WATCHDOG_USEC (and
-WATCHDOG_PID, the process meant to ping); a service that does not send WATCHDOG=1 within
-that interval is killed and, with Restart=on-failure, restarted.
-
-Without NOTIFY_SOCKET (not started by systemd) every call is a no-op returning False,
-so the daemon calls these unconditionally. A send error is also False, never raised:
-supervision must not take the control loop down.
-"""
+A no-op returning False outside systemd or on a send error, so supervision never takes
+the loop down (docs/deploy.md, *4. The service*)."""
 
 from __future__ import annotations
 

@@ -1,10 +1,7 @@
 """Plausibility gate for incoming target tracks: pure, no I/O, no clock of its own.
 
-``TrackGate.admit(payload, now_s)`` decodes and checks one Zenoh sample,
-``TrackGate.check(track, now_s)`` an already decoded track; every reject has a reason.
-The checks in order: docs/daemon.md, *The track gate*. Not thread-safe: the caller
-(``zenoh_io``) serialises calls.
-"""
+Every reject has a reason (the checks in order: docs/daemon.md, *The track gate*); not
+thread-safe, ``zenoh_io`` serialises calls."""
 
 from __future__ import annotations
 

@@ -1,23 +1,6 @@
-"""The daemon's Zenoh edge: tracks and operator commands in, status and plan out, config
-answered. The only daemon module that imports zenoh.
-
-Zenoh runs its callbacks on its own threads (shared/notes/autopilot-notes.md, "Eclipse
-Zenoh"), so they only hand over: a track sample is decoded and gated
-(``track_gate.TrackGate``, pure and cheap) and, if accepted, stored in a latest-value
-slot with its receive time on the monotonic clock; a command is decoded and appended
-to a bounded queue (the oldest is dropped when full, and counted). Nothing a peer
-sends can raise out of a callback: malformed tracks are counted by reason, malformed
-commands in ``commands_rejected``, anything unexpected in ``callback_errors``.
-Decode and gate cost about 0.1 ms per track sample (docs/bench.md).
-
-The control loop polls without blocking: ``latest_track()``, ``tracks_received``,
-``tracks_rejected()``, ``drain_commands()``, and publishes with ``publish_status()`` /
-``publish_plan()`` (congestion control DROP: a slow subscriber never stalls the loop).
-The ``config`` queryable answers every query with ``config_provider()`` as JSON.
-
-Keys (``wire.telemetry``): ``shadowwing/tracks/<target_id>``,
-``shadowwing/<vehicle_id>/{status,plan,config,cmd}``.
-"""
+"""The daemon's Zenoh edge: tracks and operator commands in, status and plan out,
+config answered. The only daemon module that imports zenoh; its callbacks only hand
+over (docs/daemon.md, *The Zenoh edge*)."""
 
 from __future__ import annotations
 

@@ -1,24 +1,5 @@
-"""``shadowwing dashboard``: a Zenoh subscriber and a small HTTP server for one live page.
-
-The gateway subscribes to ``shadowwing/**`` with an explicit Zenoh config
-(``wire.zenoh_config.make_config``: a file, or a peer with scouting off that connects to
-``tcp/127.0.0.1:7447``, where a daemon with the default config listens) and queries
-each vehicle's ``shadowwing/<vehicle_id>/config`` for the distance band. The Zenoh
-callbacks only hand the sample to ``FleetState.ingest`` (decode, validate, store under a
-lock); they never block.
-
-HTTP (aiohttp, on 127.0.0.1:8080 unless told otherwise):
-
-* ``GET /`` the page; ``GET /assets/{app.js,style.css}`` its script and style (package
-  data of ``service.dashboard``, written for this project, no CDN, nothing fetched);
-* ``GET /api/state`` the current ``FleetState.snapshot()`` as JSON;
-* ``GET /api/events`` server-sent events: the same snapshot every ``push_period_s``.
-
-Why aiohttp rather than the standard library: the standard library has no asyncio HTTP
-server (``http.server`` is thread-per-request and blocking), and a hand-written
-HTTP/1.1 parser is more code to get right than the dependency; aiohttp's server gives
-request parsing, streaming responses for SSE and a clean shutdown in a few lines.
-"""
+"""``shadowwing dashboard``: a Zenoh subscriber and a small aiohttp server for one
+live page (docs/dashboard.md)."""
 
 from __future__ import annotations
 

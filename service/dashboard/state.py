@@ -1,29 +1,7 @@
 """What the dashboard knows about the flights on the bus, built from Zenoh samples.
 
-Pure (no zenoh, no HTTP): ``FleetState.ingest(key, payload)`` takes one sample of
-``shadowwing/**`` and decodes it with the wire decoders (``wire.telemetry`` for status and
-plan, ``wire.tracks`` for tracks), so the dashboard reads exactly the documented formats
-(wire/schemas/*.schema.json) and nothing else. A payload that does not decode, or whose
-id does not match its key, is counted as a reject (by kind, with the last error) and
-changes nothing else. ``snapshot()`` is the JSON document the page draws.
-
-Frame: positions are drawn in local ENU metres (x east, y north, z up) about one
-reference point, fixed once: the home of the first config answer that has one, else
-the first geodetic position seen (``wire.geodesy.to_local``).
-
-What the schemas give and what is derived here:
-
-* the monitor's position is not in the status: it is the plan's first point (the state
-  the daemon planned from, at ``plan_t0_s``), one per plan;
-* the planned speed is ``|p1 - p0| / slot_s`` of each plan (ground speed of the plan,
-  not a measured airspeed); the status's ``limits`` give the airspeed bounds;
-* the distance band [d_min, d_max] comes from the config queryable
-  (``planner.d_min_m`` / ``planner.d_max_m``);
-* solar harvest is not in any schema: the page says so instead of drawing zeros.
-
-Ages use the gateway's receive clock (``clock``), so a publisher whose clock is off
-still shows live/stale correctly.
-"""
+Pure: decodes with the wire decoders, counts rejects, derives what the schemas do not
+carry (docs/dashboard.md)."""
 
 from __future__ import annotations
 

@@ -1,11 +1,5 @@
-"""Which missions the Section V reproduction flies: the paper's solver settings, the two
-battery setups, the sizes of the full and quick sets, and each experiment's missions.
-
-Setup "as configured" keeps the paper's battery, whose reserve honest physics cannot keep
-(model-notes item 6); "reserve non-binding" flies the same missions on a battery
-NONBINDING_BATTERY_FACTOR times larger (same eta0), so that the energy-disguise trade-off
-is what the comparison measures.
-"""
+"""Which missions the Section V reproduction flies: the paper's solver settings, the
+two battery setups, the sizes of the full and quick sets (docs/experiments.md)."""
 
 from __future__ import annotations
 

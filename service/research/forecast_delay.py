@@ -1,21 +1,7 @@
-"""How late the forecast learns of a manoeuvre: the IMM's outlier gate on the built-ins.
+"""How late the forecast learns of a manoeuvre: the IMM's outlier gate on the
+manoeuvre-* built-ins, forecaster only (docs/manoeuvres.md, *The forecast's delay*).
 
-    python -m service.research.forecast_delay [--json FILE]
-
-For each manoeuvre-* built-in the scenario's own forecaster (its kind and measurement
-noise, seed 0, one measurement per slot of the true target) forecasts every slot of the
-mission; the error of the forecast at leads of 1, 5 and 10 slots is measured against the
-true path. Three gate settings: ``max_outliers = 5`` alone (the filter restarts at the
-fifth consecutive outlier), the same with ``confirm_outliers = 2`` (restart at the second
-outlier already when both grow the same way: the default), and
-``max_outliers = 1`` (restart at the first, which trusts a lone bad fix the same way).
-Then, with the default gate, how late the forecast's velocity follows each manoeuvre:
-from the slot where the true velocity jumps (a turn, a stop or a set-off from a hover)
-to the first slot where the forecast's first-step velocity is within VELOCITY_TOL_M_S
-of the true one, over forecast seeds 0-2 (the contingency branches' detection delay,
-planner/contingency.py, is chosen from this table).
-Forecaster only: no planner, a few seconds in all.
-"""
+    python -m service.research.forecast_delay [--json FILE]"""
 
 from __future__ import annotations
 

@@ -1,17 +1,7 @@
-"""The manoeuvring-target table of docs/manoeuvres.md: planner-only missions (the exact
-model, the true target) for each scenario, forecast and robust band, one at a time.
+"""The manoeuvring-target table of docs/manoeuvres.md: planner-only missions per
+scenario, forecast and robust band (columns: docs/manoeuvres.md, *What is there*).
 
-    nice -n 19 python -m service.research.manoeuvre_report [--quick] [--only NAME]
-        [--time-budget S] [--seeds N] [--json FILE]
-
-Columns: scenario, forecast kind, robust band, in-band share of the slots (3-D distance
-to the true target inside [d_min, d_max]), worst distance (and as a multiple of d_max),
-closest distance, energy (sum max(0, F V) dt, J), disguise (sum f_t, m^2), the 95th
-percentile of the planning time per slot and the slots whose plan fell back (the
-time budget spent before a first iterate, or a failed solve).
-``shadowwing plan --scenario NAME --out DIR`` flies one built-in with its own settings;
-``band_figures`` gives the same columns from its trajectory.
-"""
+    nice -n 19 python -m service.research.manoeuvre_report [--quick] [--only NAME]"""
 
 from __future__ import annotations
 
@@ -178,7 +168,7 @@ def seed_markdown(row: dict[str, object]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="one short mission per band")
     parser.add_argument("--json", help="also write the rows to this file")
     parser.add_argument("--only", choices=MANOEUVRE + GENTLE,

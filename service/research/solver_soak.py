@@ -1,15 +1,7 @@
 """A long flight for the planner's solver: does one reused Clarabel solver keep its
-time budget for thousands of slots?
+time budget for thousands of slots? (docs/reliability.md)
 
-The scenario is planned slot by slot on the exact world (planner/mission.py
-``closed_loop``) with its real-time budget, and every window of slots reports the
-time Clarabel adds to its own solve time beyond the wall time of the call (the leftover
-planner/fastsolve.py guards against), the solver rebuilds and the plan statuses. With
-``--no-guard`` the direct path uses Clarabel's accounting as it is.
-
-    python -m service.research.solver_soak --slots 1800 [--scenario demo] [--no-guard]
-        [--json F]
-"""
+    python -m service.research.solver_soak --slots 1800 [--scenario demo] [--no-guard]"""
 
 from __future__ import annotations
 

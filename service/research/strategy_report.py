@@ -1,15 +1,7 @@
-"""The adapter-strategy comparison: the same demo flight flown with each command
-strategy, one ``shadowwing demo --out ROOT/<flavor>_<strategy>`` per run, tabulated.
+"""The adapter-strategy comparison: one demo flight per command strategy, tabulated,
+and the strategy the numbers pick per flavour (docs/daemon.md).
 
-    python -m service.research.strategy_report ROOT [ROOT ...]
-
-prints, per ROOT (one scenario each), a Markdown table (in-band share on the true
-target, 3-D distance median / p95 / max, deadline misses, setpoints), and the strategy
-the numbers pick per flavour over all the scenarios given: the best worst-case in-band
-share, then the lowest worst-case p95 distance. A strategy missing from a scenario, or
-whose run misbehaved there, is not a candidate. The default in the daemon's config is
-set from this (docs/daemon.md).
-"""
+    python -m service.research.strategy_report ROOT [ROOT ...]"""
 
 from __future__ import annotations
 

@@ -1,10 +1,7 @@
 """From plan to autopilot: one adapter per autopilot flavour and command strategy.
 
-``make_adapter(flavor, strategy, **tuning)`` builds one; every adapter has the contract
-of base.Adapter (``start`` on engage, ``step`` at the command rate, ``stop`` on
-disengage). ``DEFAULT_STRATEGY`` is the one the daemon flights of docs/daemon.md chose;
-docs/bench.md has the adapters measured alone.
-"""
+``make_adapter(flavor, strategy, **tuning)`` builds one (docs/daemon.md, *What each
+autopilot is sent*)."""
 
 from __future__ import annotations
 

@@ -1,24 +1,6 @@
-"""ArduPlane GUIDED strategies: what ArduPlane really executes from a companion.
-
-Facts used (ArduPlane/GCS_MAVLink_Plane.cpp, ArduPlane/mode_guided.cpp, and the SITL
-probes in shared/notes/autopilot-notes.md): SET_POSITION_TARGET_GLOBAL_INT moves only
-the altitude; every DO_REPOSITION makes the plane circle the point at the loiter
-radius; GUIDED_CHANGE_HEADING holds a course over ground indefinitely (its inner loop is
-proportional only, so a turning reference needs a lead); SET_ATTITUDE_TARGET overrides
-roll (and optionally pitch/throttle) and lapses 3 s after the last message;
-GUIDED_CHANGE_SPEED takes airspeed only, inside AIRSPEED_MIN..MAX; GUIDED_CHANGE_ALTITUDE
-with z = 0 is DENIED. The ACKed commands are rate limited (at most 2 Hz each).
-
-Strategies:
-* ``attitude``: roll from the planned lateral acceleration + cross-track PD (base.py),
-  refreshed every call; speed and altitude through GUIDED_CHANGE_SPEED / _ALTITUDE.
-* ``heading``: course pursuit of a point ``lookahead_m`` ahead on the reference tangent,
-  with a lead on the reference's turn and cross-track-rate damping.
-* ``far-carrot``: DO_REPOSITION to a point 300 m ahead along the reference velocity
-  (never reached, so never circled).
-* ``carrot``: the naive baseline, DO_REPOSITION to the reference 3 s ahead; it settles
-  at the loiter radius beside a moving reference.
-"""
+"""ArduPlane GUIDED strategies: attitude, heading, far-carrot and carrot, built from
+what ArduPlane really executes from a companion (docs/daemon.md, *What each autopilot
+is sent*)."""
 
 from __future__ import annotations
 

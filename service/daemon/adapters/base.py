@@ -1,19 +1,6 @@
-"""The adapter contract and the pieces every strategy shares: the path frame about the
-reference, the lateral law (bank from the planned lateral acceleration plus cross-track
-feedback), the along-track speed law, and the rate limiter for ACKed commands.
-
-An adapter turns the plan's reference into the commands one autopilot really executes
-(shared/notes/autopilot-notes.md). It is pure and deterministic: every time is an
-argument, nothing reads a clock, nothing does I/O. Frame: x east, y north, z up,
-metres about home. Signs: right roll positive; cross-track error positive when the
-reference is to the right of the aircraft; along-track error positive when the reference
-is ahead.
-
-Safety rules held by ``Adapter.step`` for every strategy: a non-finite state, envelope
-or reference gives no command at all, and a step with one non-finite command gives none;
-bank, pitch and airspeed are clipped to the envelope (the laws clip; the gate before the
-wire, service.daemon.command_gate, refuses what still leaves it).
-"""
+"""The adapter contract and what every strategy shares: the path frame about the
+reference, the lateral and along-track laws, the rate limiter for ACKed commands.
+Pure: every time is an argument (conventions: docs/daemon.md, *Adapters*)."""
 
 from __future__ import annotations
 

@@ -1,25 +1,5 @@
-"""PX4 fixed-wing OFFBOARD strategies: what PX4 really executes from a companion.
-
-Facts used (PX4-Autopilot src/modules/fw_pos_control/FixedwingPositionControl.cpp, and
-src/modules/fw_mode_manager/FixedWingModeManager.cpp on main): in offboard, every new
-trajectory setpoint rebuilds the position-setpoint triplet from scratch with
-``cruising_speed = NAN`` ("ignored"); a position *with* a velocity is flown as a path
-through the point along the velocity direction (``navigatePathTangent``, curvature from
-the acceleration normal to the velocity when one is given), a bare position as a
-waypoint to fly to; the airspeed is the trim airspeed, because MAV_CMD_DO_CHANGE_SPEED
-only sets the cruising speed in the AUTO sub-mode and the next offboard setpoint clears
-it anyway. So a position stream cannot close the along-track gap on a real PX4; only
-the attitude stream (roll, pitch and thrust, with our own speed and height loops) can.
-Offboard needs the stream above 2 Hz before the switch and as proof of life
-(COM_OF_LOSS_T): both strategies send at every call.
-
-* ``position``: SET_POSITION_TARGET_LOCAL_NED, the reference ``lookahead_s`` ahead with
-  its velocity as feed-forward (the path tangent). DO_CHANGE_SPEED on the along-track
-  gap only with ``speed_commands=True`` (a simulator may honour it; PX4 does not).
-* ``attitude``: SET_ATTITUDE_TARGET roll (the lateral law of base.py), pitch from a
-  height-rate law, thrust from a PI on airspeed, the airspeed demand from the
-  along-track law.
-"""
+"""PX4 fixed-wing OFFBOARD strategies: position and attitude, built from what PX4
+really executes from a companion (docs/daemon.md, *What each autopilot is sent*)."""
 
 from __future__ import annotations
 
