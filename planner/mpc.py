@@ -32,11 +32,9 @@ COLD_START_TOL = 1e-6
 # a returned plan may break a hard bound of (12) by at most this much (m, m/s, m/s^2):
 # the program's bounds sit EDGE = 1e-3 inside, so only a failed solve gets near it
 FEASIBILITY_TOL = 1e-6
-# A warm slot whose plan leaves the band by more than this (m) is solved once more from
-# the tracking warm start built afresh (no previous plan: it follows the forecast at the
-# present offset, inside the band), and the better plan on the slot's exact problem is
-# kept. The SCA linearises at its warm start, and a previous plan that has turned away
-# from the target can hold every later plan there (docs/manoeuvres.md).
+# A warm slot whose plan leaves the band by more than this (m) is solved again from a
+# fresh tracking warm start and the better plan kept: a previous plan that has turned
+# away can hold every later linearisation there (docs/manoeuvres.md, *Why a second start*).
 SECOND_START_SLACK_M = 5.0
 
 

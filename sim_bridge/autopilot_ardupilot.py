@@ -87,10 +87,9 @@ class ArduPlaneMixin:
             return FAILED
         self.set_mode(t_s, self.modes["GUIDED"])
         assert self._nav is not None
-        # ArduPlane (GCS_MAVLink_Plane.cpp handle_command_int_do_reposition, mode_guided
-        # set_radius_and_direction, Plane::update_loiter): param3 > 0 sets the guided
-        # radius in whole metres, kept until GUIDED is re-entered; a radius <= 1 m means
-        # WP_LOITER_RAD (its sign: direction) unless param4 asks for counter-clockwise.
+        # As ArduPlane's handle_command_int_do_reposition and set_radius_and_direction:
+        # param3 > 0 is the guided radius in whole metres until GUIDED is re-entered
+        # (<= 1 m: WP_LOITER_RAD); param4 != 0 counter-clockwise (docs/simulator.md).
         active = self._nav.active_radius_m
         if math.isfinite(p[2]) and p[2] > 0:
             active = int(min(p[2], 65535.0))
@@ -168,10 +167,9 @@ class ArduPlaneMixin:
                             pitch_rad: float, thrust: float) -> None:
         if not self._is("GUIDED"):
             return
-        # ArduPlane GCS_MAVLink_Plane.cpp (SET_ATTITUDE_TARGET): the angles come from the
-        # quaternion; with the attitude bit (128) clear all of them are used, else the
-        # body-rate ignore bits pick the angles: bit 1 clear -> roll, bit 2 clear ->
-        # pitch (type_mask 198 = roll only). Bit 64 clear: throttle. Each lapses after 3 s.
+        # As ArduPlane's GCS_MAVLink_Plane.cpp: attitude bit (128) clear uses every angle,
+        # else bit 1 / bit 2 clear pick roll / pitch (type_mask 198 = roll only), bit 64
+        # clear the throttle; each lapses after 3 s (docs/simulator.md).
         t_roll, roll, t_pitch, pitch = self._forced_att or (-math.inf, 0.0, -math.inf, 0.0)
         all_angles = not type_mask & ATT_ATTITUDE_IGNORE
         if (all_angles or not type_mask & ATT_ROLL_RATE_IGNORE) and math.isfinite(roll_rad):

@@ -48,10 +48,9 @@ class RescanningMAVLink(mavlink.MAVLink):
             msg_id = buf[i + 5]
         cls = mavlink.mavlink_map.get(msg_id)
         if cls is None:
-            # an id outside the dialect may be a newer message: pymavlink passes it on
-            # unchecked (UNKNOWN_<id>), and so does this parser for MAVLink 2 ids below
-            # 2^16 (no dialect that pymavlink 2.4.50 ships has one above 60053). Newer
-            # messages are never MAVLink 1 frames: an unknown id there is line noise.
+            # an unknown MAVLink 2 id below 2^16 may be a newer message, passed on unchecked
+            # as pymavlink does (UNKNOWN_<id>); newer messages are never MAVLink 1 frames,
+            # so an unknown id there is line noise.
             return v2 and msg_id < MAX_PLAUSIBLE_MSG_ID
         return buf[i + 1] <= cls.unpacker.size
 

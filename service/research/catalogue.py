@@ -17,10 +17,8 @@ SCENARIOS_NEEDED = ("paper-linear", "paper-sinusoid", "paper-random", "paper-lin
 EXPERIMENTS = ("convergence", "horizon", "weights", "offline", "estimation", "airframe",
                "pareto", "targets", "battery", "manoeuvres")
 PAPER_MU = (0.4, 0.6)
-# The paper runs Algorithm 1 "until convergence" at every slot and reports that 15
-# iterations per slot suffice (Fig. 5). The experiments cap at 15 with the tolerance
-# below and no deadline; `shadowwing plan` defaults to 1 iteration per slot in a
-# 0.15 s budget (PlannerSettings).
+# The paper reports that 15 SCA iterations per slot suffice (Fig. 5), so the experiments
+# cap there with no deadline (`shadowwing plan` runs one per slot in a 0.15 s budget).
 PAPER_SCA = {"sca_max_iter": 15, "sca_tol": 1e-4, "time_budget_s": None, "grid": "uniform"}
 # The offline program (L = N) from a cold start: its own cap and the same tolerance.
 OFFLINE_MAX_ITER = 300

@@ -20,10 +20,8 @@ _CLASSES: dict[str, dict[str, type[Adapter]]] = {
     "px4": {"position": Px4Position, "attitude": Px4Attitude},
 }
 STRATEGIES: dict[str, tuple[str, ...]] = {f: tuple(s) for f, s in _CLASSES.items()}
-# Chosen from the closed-loop numbers (tests/unit/test_adapters.py): on ArduPlane the attitude
-# law holds the weave within a metre where the far carrot lags 13-17 m and the carrot
-# circles at the loiter radius; on PX4 only the attitude stream closes the along-track
-# gap, because offboard position setpoints are flown at the trim airspeed.
+# Chosen from the closed-loop numbers (docs/bench.md, *The daemon's edges measured alone*):
+# only these laws hold a weave, and on PX4 only attitude closes the along-track gap.
 DEFAULT_STRATEGY: dict[str, str] = {"ardupilot": "attitude", "px4": "position"}
 
 

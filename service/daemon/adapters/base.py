@@ -165,11 +165,9 @@ class SpeedTuning:
     ratio_tau_s: float = 15.0  # low-pass of the commanded-airspeed/groundspeed ratio (a
     # faster one oscillates against the autopilot's speed lag)
     speed_lead_s: float = 0.5  # the reference speed and direction this far ahead
-    # True: the groundspeed demand is the along-track distance from the aircraft to where
-    # the reference will be speed_lead_s ahead, over speed_lead_s: the plan's mean speed
-    # over the window plus the along-track error / window (a P gain of 1/window). With a
-    # lagging speed loop this follows a short planned slow-down that a point sample of
-    # the reference speed ``speed_lead_s`` ahead would skip. False: lead speed + kp along.
+    # True: demand the distance to where the reference will be speed_lead_s ahead, over
+    # speed_lead_s, so a lagging speed loop still follows a short planned slow-down that
+    # a point sample would skip. False: the lead speed plus kp times the along-track error.
     position_window: bool = False
     window_catch_up_m_s: float = 2.0  # bound on the along-track error term of that law
 
