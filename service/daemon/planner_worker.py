@@ -8,7 +8,8 @@ delay the MAVLink and Zenoh threads of the daemon. The worker is started with th
 compiles the planner once, before the first slot.
 
 ``configure(settings, vehicle)`` rebuilds the planner in the worker when the envelope
-in force changes (the autopilot's parameters arrive after start-up).
+in force changes (the autopilot's parameters arrive after start-up). The test-only
+solver faults ([planner_faults]) wrap this worker from outside (planner_faults).
 
 Scheduling: a daemon given priority (a negative nice, as shadowwing.service sets) runs
 its worker WORKER_NICE_ABOVE_LOOP nice levels below the control loop, never below
@@ -22,8 +23,10 @@ import multiprocessing as mp
 import os
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -49,9 +52,6 @@ class PlanRequest:
     shift: int  # slots since the previous plan's start (>= horizon: cold start)
     max_iter: int | None = None
     cold_budget_s: float | None = None  # a cold start's wall-time budget (None: no budget)
-    # TEST ONLY ([planner_faults]): "fail" (no plan), "nan" (NaN positions), "overrun"
-    inject: str = ""
-    inject_delay_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -119,11 +119,6 @@ def _solve(req: PlanRequest) -> PlanReply:
     t0 = time.perf_counter()
     if _PLANNER is None:
         return PlanReply(req.seq, req.t0_s, None, "planner not configured", 0.0)
-    if req.inject == "fail":
-        return PlanReply(req.seq, req.t0_s, None, "injected solver failure ([planner_faults])",
-                         time.perf_counter() - t0)
-    if req.inject_delay_s > 0:
-        time.sleep(req.inject_delay_s)  # an injected overrun ([planner_faults])
     try:
         state = MonitorState(t_s=req.t0_s, position_m=np.asarray(req.position_m, float),
                              velocity_m_s=np.asarray(req.velocity_m_s, float),
@@ -133,9 +128,6 @@ def _solve(req: PlanRequest) -> PlanReply:
     except Exception as exc:  # noqa: BLE001 - a failed solve is a status, not a crash
         return PlanReply(req.seq, req.t0_s, None, f"{type(exc).__name__}: {exc}",
                          time.perf_counter() - t0)
-    if req.inject == "nan":
-        bad = replace(result.plan, position_m=np.full_like(result.plan.position_m, np.nan))
-        result = replace(result, plan=bad)
     return PlanReply(req.seq, req.t0_s, result, "", time.perf_counter() - t0)
 
 
@@ -163,8 +155,13 @@ class PlannerWorker:
         return float(build_s)
 
     def submit(self, req: PlanRequest) -> asyncio.Future:
+        return self.submit_call(_solve, req)
+
+    def submit_call(self, fn: Callable[..., PlanReply], *args: Any) -> asyncio.Future:
+        """``fn(*args)`` run in the worker, where the planner ``configure`` built lives;
+        ``fn`` is a module-level function (it travels by name)."""
         assert self._pool is not None, "start() first"
-        return asyncio.get_running_loop().run_in_executor(self._pool, _solve, req)
+        return asyncio.get_running_loop().run_in_executor(self._pool, fn, *args)
 
     def stop(self) -> None:
         pool, self._pool = self._pool, None

@@ -10,8 +10,9 @@ import pytest
 
 from planner.settings import PlannerSettings
 from service.daemon.config import DaemonConfig, EngagementConfig
-from service.daemon.control_loop import ControlLoop, planning_settings
+from service.daemon.control_loop import ControlLoop
 from service.daemon.engagement import Decision, State
+from service.daemon.loop_setup import planning_settings
 from service.daemon.loop_stats import LatencyHistogram
 
 
