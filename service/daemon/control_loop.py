@@ -1,17 +1,6 @@
-"""The control loop: one tick per 0.2 s slot on a monotonic clock, in asyncio.
-
-Per slot: take the latest valid track (handed over by zenoh_io) into the predictor,
-read the vehicle state (mavlink_io), step the engagement machine, and submit the
-slot's SCA-MPC solve to the worker process (plan_cycle, planner_worker) without waiting
-for it. A reply that arrives after the next slot boundary counts as a deadline miss; the
-last valid plan keeps being executed meanwhile. A second task sends the adapter's
-commands at ``adapter.command_rate_hz`` from the current plan (loop_commands), a third
-publishes the status at ``zenoh.status_rate_hz``. What waits for the autopilot (flavour,
-home, envelope, the planner's build) is loop_setup.
-
-Clock: ``now()`` is the monotonic clock shifted to Unix time once at start, so track
-stamps (Unix seconds) and the loop's times compare directly while the loop's
-schedule never jumps with the wall clock.
+"""The control loop: the slot every 0.2 s on a monotonic clock (track in, vehicle state,
+engagement step, the slot's plan request) and the asyncio tasks that run the slots, the
+commands and the status; its other parts are loop_setup, plan_cycle and loop_commands.
 """
 
 from __future__ import annotations
@@ -45,6 +34,19 @@ log = logging.getLogger("shadowwing.loop")
 
 
 class ControlLoop(AutopilotSetup, PlanCycle, CommandStream):
+    """Per slot: take the latest valid track (handed over by zenoh_io) into the predictor,
+    read the vehicle state (mavlink_io), step the engagement machine, and submit the
+    slot's SCA-MPC solve to the worker process (plan_cycle) without waiting for it. A
+    reply that arrives after the next slot boundary counts as a deadline miss; the last
+    valid plan keeps being executed meanwhile. A second task sends the adapter's commands
+    at ``adapter.command_rate_hz`` from the current plan (loop_commands), a third
+    publishes the status at ``zenoh.status_rate_hz``.
+
+    Clock: ``now()`` is the monotonic clock shifted to Unix time once at start, so track
+    stamps (Unix seconds) and the loop's times compare directly while the loop's
+    schedule never jumps with the wall clock.
+    """
+
     def __init__(self, cfg: Any, mav: Any, zen: Any, worker: PlannerWorker,
                  record: Any | None = None, clock: Callable[[], float] | None = None,
                  watchdog: Callable[[], None] | None = None,

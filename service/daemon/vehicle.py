@@ -85,7 +85,7 @@ class Envelope:
     pitch_min_deg: float  # negative: nose down
     loiter_radius_m: float
     # the altitude window commands stay in, metres above home: the planner's
-    # [z_min_m, z_max_m], the floor raised to clear the target (control_loop)
+    # [z_min_m, z_max_m], the floor raised to clear the target (loop_commands)
     up_min_m: float = -math.inf
     up_max_m: float = math.inf
     params: dict[str, float] = field(default_factory=dict)  # raw autopilot values read
