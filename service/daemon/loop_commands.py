@@ -17,7 +17,9 @@ log = logging.getLogger("shadowwing.loop")
 
 
 class CommandStream:
-    """ControlLoop's part that commands the autopilot (mixed into ControlLoop)."""
+    """ControlLoop's part that commands the autopilot (mixed into ControlLoop): reads the
+    loop's cfg, mav, decision, machine, stats, predictor and target_now, the set-up's
+    adapter and envelope, and the plan in force."""
 
     def _init_commands(self) -> None:
         self._mode_request_pending = False

@@ -42,7 +42,8 @@ def planner_model(cfg: Any, envelope: Envelope, home: Home
 
 
 class AutopilotSetup:
-    """ControlLoop's part that learns the autopilot (mixed into ControlLoop)."""
+    """ControlLoop's part that learns the autopilot (mixed into ControlLoop): reads the
+    loop's cfg, mav and worker, and sets its message when the planner build fails."""
 
     def _init_setup(self) -> None:
         self.flavor: str | None = None

@@ -27,7 +27,9 @@ REJOIN_TOLERANCE_FACTOR = 4.0  # the replan tolerances while the plan is a rejoi
 
 
 class PlanCycle:
-    """ControlLoop's part that plans through the worker (mixed into ControlLoop)."""
+    """ControlLoop's part that plans through the worker (mixed into ControlLoop): reads
+    the loop's cfg, worker, predictor, vehicle, state, stats, telemetry and home, and
+    the set-up's ``_configured`` and ``_planning_airframe``."""
 
     def _init_plans(self) -> None:
         self.plan: PlanResult | None = None
