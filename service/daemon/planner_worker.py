@@ -1,19 +1,6 @@
-"""The SCA-MPC off the event loop: one worker process holding an ``MpcPlanner``.
-
-The control loop never waits for a solve: it submits a ``PlanRequest`` and keeps
-ticking; the reply arrives as an asyncio future. A separate process (not a thread)
-because the planner's modelling code holds the GIL for most of a solve, which would
-delay the MAVLink and Zenoh threads of the daemon. The worker is started with the
-``spawn`` method (the daemon has I/O threads; forking them is unsafe) and builds and
-compiles the planner once, before the first slot.
-
-``configure(settings, vehicle)`` rebuilds the planner in the worker when the envelope
-in force changes (the autopilot's parameters arrive after start-up). The test-only
-solver faults ([planner_faults]) wrap this worker from outside (planner_faults).
-
-Scheduling: a daemon given priority (a negative nice, as shadowwing.service sets) runs
-its worker WORKER_NICE_ABOVE_LOOP nice levels below the control loop, never below
-ordinary processes (docs/deploy.md, "CPU scheduling").
+"""The SCA-MPC off the event loop: one spawned worker process holding an ``MpcPlanner``,
+fed ``PlanRequest``s and answering through asyncio futures, rebuilt by ``configure`` when
+the envelope changes. Why a process, spawn and its nice: docs/daemon.md, docs/deploy.md.
 """
 
 from __future__ import annotations
