@@ -280,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return outputs.run_plan(args) if args.command == "plan" else outputs.run_experiments(args)
     if args.command == "bench":
-        from service import bench
+        from service.bench import command as bench
 
         return bench.run(args)
     if args.command == "sim":
@@ -334,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return export.main(args)
     if args.command == "demo":
-        from service import demo
+        from service.demo import command as demo
 
         return demo.main(args)
     raise AssertionError(args.command)

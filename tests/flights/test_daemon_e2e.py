@@ -27,14 +27,14 @@ from pymavlink import mavutil  # noqa: E402
 from support.loopback import child_env, wait_until  # noqa: E402
 
 from service.daemon.record import read_record  # noqa: E402
-from service.demo import (  # noqa: E402
+from service.demo.config import (  # noqa: E402
     DEMO_AIRFRAME,
-    Hub,
-    _stop,
     client_config,
     daemon_config,
     free_port,
 )
+from service.demo.hub import Hub  # noqa: E402
+from service.demo.processes import stop_child  # noqa: E402
 from service.scenario_files import load_scenario  # noqa: E402
 from sim_bridge.airframes import airframe as sim_airframe  # noqa: E402
 from wire.telemetry import cmd_key, encode_command  # noqa: E402
@@ -141,9 +141,9 @@ def flight(tmp_path_factory):
             if line.startswith("{"):
                 facts["peer"] = json.loads(line)
                 break
-        rc, took = _stop(daemon, timeout_s=10.0)
+        rc, took = stop_child(daemon, timeout_s=10.0)
         facts["daemon_rc"], facts["daemon_stop_s"] = rc, took
-        _stop(proxy)
+        stop_child(proxy)
         facts["mavproxy_log"] = (out / "mavproxy.log").read_text(errors="replace")
         facts["record"] = read_record(out / "record")
         yield facts
@@ -151,7 +151,7 @@ def flight(tmp_path_factory):
         if gcs is not None:
             gcs.close()
         for p in procs:
-            _stop(p)
+            stop_child(p)
         for log in logs:
             log.close()
         hub.close()

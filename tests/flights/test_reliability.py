@@ -36,12 +36,9 @@ from support.flight_checks import assert_deadline_ok
 from support.loopback import child_env, wait_until
 
 from service.daemon.record import read_record
-from service.demo import (
-    _stop,
-    analyse,
-    free_port,
-    setpoint_checks,
-)
+from service.demo.config import free_port
+from service.demo.processes import stop_child
+from service.demo.summary import analyse, setpoint_checks
 from service.scenario_files import load_scenario
 from sim_bridge.faults import (
     FAULT_KINDS,
@@ -234,8 +231,8 @@ def track_flight(tmp_path_factory):
         f.fly(30.0)
         anchor = f.anchor_unix_s()
         f.fly(max(0.0, anchor + PEER_LOSS_AT_S + PEER_LOSS_FOR_S + 8.0 - time.time()))
-        _stop(f.daemon)
-        _stop(f.sim)
+        stop_child(f.daemon)
+        stop_child(f.sim)
         yield f
     finally:
         f.stop()
@@ -364,8 +361,8 @@ def link_flight(tmp_path_factory):
         facts["reengaged"] = f.wait_state(("engaged",), 40.0)
         anchor = f.anchor_unix_s()
         f.fly(max(0.0, anchor + 52.0 - time.time()))
-        _stop(f.daemon)
-        _stop(f.sim)
+        stop_child(f.daemon)
+        stop_child(f.sim)
         facts["flight"] = f
         yield facts
     finally:
@@ -453,8 +450,8 @@ def solver_flight(tmp_path_factory):
         f.fly(30.0)
         f.wait_state(("disengaged",), 15.0)
         f.fly(3.0)
-        _stop(f.daemon)
-        _stop(f.sim)
+        stop_child(f.daemon)
+        stop_child(f.sim)
         yield f
     finally:
         f.stop()
@@ -545,8 +542,8 @@ def killed_flight(tmp_path_factory):
         facts["ready_again"] = f.wait_state(("ready",), 60.0)
         f.fly(12.0)
         facts["final_status"] = f.status()
-        _stop(f.daemon)
-        _stop(f.sim)
+        stop_child(f.daemon)
+        stop_child(f.sim)
         yield facts
     finally:
         f.stop()
@@ -689,8 +686,8 @@ def flood_flight(tmp_path_factory, request):
         facts["flood_to"] = time.time()
         facts["sent"] = sent
         f.fly(5.0)
-        _stop(f.daemon)
-        _stop(f.sim)
+        stop_child(f.daemon)
+        stop_child(f.sim)
         yield facts
     finally:
         bus.close()
@@ -861,8 +858,8 @@ def _soak(out: Path, duration_s: float, seed: int) -> dict:
             if f.status().get("state") == "disengaged":  # a lost link: the operator
                 f.engage()
                 reengaged += 1
-        _stop(f.daemon)
-        _stop(f.sim)
+        stop_child(f.daemon)
+        stop_child(f.sim)
     finally:
         f.stop()
     lines = f.record()
@@ -941,8 +938,8 @@ def test_a_reengagement_far_from_the_target_rejoins_the_band(tmp_path):
         f.engage()
         assert f.wait_state(("engaged",), 30.0), f.logs()
         f.fly(150.0)
-        _stop(f.daemon)
-        _stop(f.sim)
+        stop_child(f.daemon)
+        stop_child(f.sim)
     finally:
         f.stop()
     slots = [ln for ln in f.slots() if ln["t_s"] > reengage and ln["state"] == "engaged"]

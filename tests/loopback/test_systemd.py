@@ -171,7 +171,7 @@ def test_unit_cpu_scheduling_puts_the_flight_before_other_work():
     """Nice= and CPUWeight= above ordinary work, no real-time policy (the sandbox keeps
     RestrictRealtime=yes); the worker sits between the loop and ordinary processes."""
     from service.daemon.planner_worker import worker_nice
-    from service.demo import unit_scheduling
+    from service.demo.sched import unit_scheduling
 
     d = _directives(UNIT)
     nice, weight = int(d["Nice"][0]), int(d["CPUWeight"][0])

@@ -11,16 +11,10 @@ import time
 from pathlib import Path
 
 from service.daemon.record import read_record
-from service.demo import (
-    CRUISE_PARAM,
-    START_MODE,
-    Hub,
-    _stop,
-    client_config,
-    daemon_config,
-    free_port,
-    read_truth,
-)
+from service.demo.config import CRUISE_PARAM, START_MODE, client_config, daemon_config, free_port
+from service.demo.hub import Hub
+from service.demo.processes import stop_child
+from service.demo.summary import read_truth
 from service.scenario_files import load_scenario
 from sim_bridge.airframes import airframe as sim_airframe
 from support.loopback import child_env, wait_until
@@ -105,7 +99,7 @@ class Flight:
 
     def stop(self) -> None:
         for p in self.procs:
-            _stop(p)
+            stop_child(p)
         for log in self._logs:
             log.close()
         self.hub.close()

@@ -10,7 +10,9 @@ from pathlib import Path
 import jsonschema
 import pytest
 
-from service import bench, cli
+from service import cli
+from service.bench import command, common, gates, grid, per_slot, sweep
+from service.outputs import EXIT_BAD_INPUT
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "bench.md"
 
@@ -32,7 +34,7 @@ def test_bench_end_to_end_writes_documented_json(tmp_path, capsys):
     assert rc == 0
     report = json.loads(out.read_text(encoding="utf-8"))
     jsonschema.validate(report, documented_schema())
-    assert report["schema_version"] == bench.SCHEMA_VERSION
+    assert report["schema_version"] == command.SCHEMA_VERSION
     assert [e["horizon"] for e in report["horizons"]] == [8, 12]
     for entry in report["horizons"]:
         assert entry["slots"] == 4
@@ -42,7 +44,7 @@ def test_bench_end_to_end_writes_documented_json(tmp_path, capsys):
         for key, gap in ref["gap"].items():
             expected = (entry["quality"][key] - ref["quality"][key]) / abs(ref["quality"][key])
             assert gap == pytest.approx(expected)
-        assert ref["sca_tol"] == bench.REFERENCE_TOL
+        assert ref["sca_tol"] == common.REFERENCE_TOL
     assert isinstance(report["scaling_exponent"], float)
     table = capsys.readouterr().out
     assert "p95 ms" in table and "L^" in table
@@ -64,9 +66,9 @@ def test_bench_without_reference_and_with_overrides(tmp_path):
 
 def test_scaling_exponent_fit():
     entries = [{"horizon": h, "per_iteration_ms": 0.3 * h} for h in (50, 100, 200, 400)]
-    assert bench.scaling_exponent(entries) == pytest.approx(1.0)
+    assert sweep.scaling_exponent(entries) == pytest.approx(1.0)
     entries = [{"horizon": h, "per_iteration_ms": 1e-3 * h**2} for h in (50, 100)]
-    assert bench.scaling_exponent(entries) == pytest.approx(2.0)
+    assert sweep.scaling_exponent(entries) == pytest.approx(2.0)
 
 
 @pytest.mark.slow
@@ -88,8 +90,8 @@ def test_per_slot_gap_is_never_negative():
     its first iterate (the objective never increases), so the per-slot gap is >= 0."""
     from service.scenario_files import load_scenario
 
-    scenario = bench.realtime_scenario(load_scenario("paper-linear"), None, None, None, True)
-    row = bench.per_slot_gaps(scenario, horizon=10, slots=7, every=2)
+    scenario = common.realtime_scenario(load_scenario("paper-linear"), None, None, None, True)
+    row = per_slot.per_slot_gaps(scenario, horizon=10, slots=7, every=2)
     assert row["samples"] == 3
     gap = row["objective_gap"]
     assert gap["min"] <= gap["median"] <= gap["p95"] <= gap["max"]
@@ -103,8 +105,8 @@ def test_per_slot_nlp_planner_against_nlp_reference():
     pytest.importorskip("casadi")
     from service.scenario_files import load_scenario
 
-    scenario = bench.realtime_scenario(load_scenario("paper-linear"), None, None, None, True)
-    row = bench.per_slot_gaps(scenario, horizon=12, slots=5, every=2, method="nlp",
+    scenario = common.realtime_scenario(load_scenario("paper-linear"), None, None, None, True)
+    row = per_slot.per_slot_gaps(scenario, horizon=12, slots=5, every=2, method="nlp",
                               warm_start="track", reference="nlp", restart_floor=True)
     assert row["samples"] == 2 and row["infeasible_plans"] == 0
     assert row["method"] == "nlp" and row["warm_start"] == "track"
@@ -117,41 +119,43 @@ def test_per_slot_nlp_planner_against_nlp_reference():
 
 
 def test_per_slot_main_rejects_bad_flags(capsys):
-    assert bench._per_slot_main(["--horizon", "1"]) == bench.EXIT_BAD_INPUT
+    assert gates.main(["--horizon", "1"]) == EXIT_BAD_INPUT
     assert "--horizon >= 2" in capsys.readouterr().err
-    assert bench._per_slot_main(["--restart-floor"]) == bench.EXIT_BAD_INPUT
+    assert gates.main(["--restart-floor"]) == EXIT_BAD_INPUT
     assert "--restart-floor needs --method nlp" in capsys.readouterr().err
 
 
 def test_grid_planners_are_the_settings_they_name():
-    sc = bench.load_scenario("paper-linear")
-    uni = bench.grid_planner(sc, "uniform").planner
-    gra = bench.grid_planner(sc, "graded").planner
-    ref = bench.grid_planner(sc, "reference", reference_iter=7).planner
+    from service.scenario_files import load_scenario
+
+    sc = load_scenario("paper-linear")
+    uni = grid.grid_planner(sc, "uniform").planner
+    gra = grid.grid_planner(sc, "graded").planner
+    ref = grid.grid_planner(sc, "reference", reference_iter=7).planner
     assert (uni.grid, gra.grid, ref.grid) == ("uniform", "graded", "uniform")
     assert uni.sca_max_iter == gra.sca_max_iter == 1 and uni.time_budget_s == 0.15
     assert uni.shed_levels == 0 and gra.shed_levels > 0
-    assert bench.grid_planner(sc, "graded", budget=False).planner.time_budget_s is None
+    assert grid.grid_planner(sc, "graded", budget=False).planner.time_budget_s is None
     assert ref.sca_max_iter == 7 and ref.time_budget_s is None and ref.shed_levels == 0
     with pytest.raises(ValueError):
-        bench.grid_planner(sc, "coarse")
+        grid.grid_planner(sc, "coarse")
 
 
 def test_grid_missions_report_quality_and_table(tmp_path):
-    rows = [bench.grid_missions("paper-linear", p, seeds=2, slots=4)
+    rows = [grid.grid_missions("paper-linear", p, seeds=2, slots=4)
             for p in ("graded", "reference")]
     for row in rows:
         assert len(row["per_seed"]) == 2
         for seed in row["per_seed"]:
             assert 0.0 <= seed["in_band_share"] <= 1.0 and seed["energy_used_J"] > 0
         assert row["objective_J"]["std"] >= 0
-    table = bench.grid_table(rows).splitlines()
+    table = grid.grid_table(rows).splitlines()
     assert len(table) == 4 and "| paper-linear | graded | 2 x 4 |" in table[2]
     assert table[2].count("%") == 1 and table[3].split("|")[8].strip() == "-"
 
 
 def test_grid_latency_reports_both_planners_and_the_ratio():
-    row = bench.grid_latency("paper-linear", 3)
+    row = grid.grid_latency("paper-linear", 3)
     uni, gra = row["planners"]["uniform"], row["planners"]["graded"]
     assert (uni["stages"], gra["stages"]) == (100, 33)
     assert uni["p95_share"] == 1.0

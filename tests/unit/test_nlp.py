@@ -151,21 +151,21 @@ def test_options_are_checked():
 
 
 def test_mission_gate_flies_the_chosen_method_and_the_ipopt_reference():
-    """service/bench.py's mission gate: the planner's settings carry the method and the
+    """service/bench/missions.py's mission gate: the planner's settings carry the method and the
     NLP options to MpcPlanner, and over 2 seeds x 60 slots at L = 10 the fatrop missions
     land within 5 % of the IPOPT-converged ones (both converge every slot; per slot they
     differ by under 5 % at p95, docs/bench.md, so a larger mission gap would mean a
     different planner was flown)."""
     from planner.mpc import MpcPlanner
-    from service import bench
+    from service.bench import missions
     from service.scenario_files import load_scenario
 
     scenario = load_scenario("paper-linear")
     options = NlpOptions(max_iter=250)  # the reference's cold start (SCA converged)
-    flown = bench.with_method(scenario, "nlp", options)
+    flown = missions.with_method(scenario, "nlp", options)
     planner = MpcPlanner(flown.planner, flown.vehicle, horizon=10)
     assert planner.method == "nlp" and planner.nlp.options == options
-    row = bench.mission_spread(scenario, horizon=10, seeds=2, method="nlp",
+    row = missions.mission_spread(scenario, horizon=10, seeds=2, method="nlp",
                                nlp_options=options, slots=60)
     assert len(row["planner"]["per_seed"]) == 2 == len(row["reference"]["per_seed"])
     assert all(r["fallbacks"] == 0 for r in row["planner"]["per_seed"])
