@@ -1,3 +1,3 @@
-"""The planner's benchmarks: ``shadowwing bench`` (command: the horizon sweep, the per-slot
-gate, the soak, one JSON report) and ``python -m service.bench`` (gates: one planner
-configuration through the per-slot, mission or graded-grid gate); common holds what they share."""
+"""The planner's benchmarks: command (``shadowwing bench``: sweep, per_slot and soak in one
+JSON report) and gates (``python -m service.bench``: per_slot, missions or grid for one
+planner configuration), both on common (the reference, the real-time scenario, quality)."""
