@@ -34,8 +34,13 @@ class FilterTuning:
     # Initial uncertainty of what the first observation does not measure.
     init_velocity_sigma_m_s: float = 10.0
     init_turn_rate_sigma_rad_s: float = math.radians(10.0)
-    velocity_sigma_m_s: float = 1.0  # measurement noise of an observed velocity
+    velocity_sigma_m_s: float = 1.0  # noise of an observed velocity that states none
+    min_velocity_sigma_m_s: float = 0.05  # floor on an observation's velocity_sigma_m_s
+    use_velocity: bool = True  # fuse an observation's velocity; False: its position only
     min_measurement_sigma_m: float = 0.05  # floor on an observation's sigma_m
+    # The forecast's spread under an unknown turn (planner/forecast_spread.py): 1-sigma of
+    # the turn rate about the filter's estimate, rad/s; it widens spread_m, not sigma_m
+    forecast_turn_rate_sigma_rad_s: float = 0.15
     # IMM
     mode_switch_prob: float = 0.05  # per update, probability of changing model
     # Screening
@@ -55,11 +60,15 @@ class FilterTuning:
     def __post_init__(self) -> None:
         for name in ("cv_accel_psd_h", "ct_accel_psd_h", "accel_psd_z", "turn_rate_psd",
                      "cv_turn_rate_psd", "init_velocity_sigma_m_s",
-                     "init_turn_rate_sigma_rad_s", "velocity_sigma_m_s",
+                     "init_turn_rate_sigma_rad_s", "velocity_sigma_m_s", "min_velocity_sigma_m_s",
                      "min_measurement_sigma_m", "max_gap_s", "max_age_s", "max_variance_m2"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise SettingsError(f"predictor.{name} must be a finite number > 0")
+        rate = self.forecast_turn_rate_sigma_rad_s
+        if not (math.isfinite(rate) and rate >= 0):
+            raise SettingsError("predictor.forecast_turn_rate_sigma_rad_s must be finite "
+                                "and >= 0")
         if not 0 < self.mode_switch_prob < 1 or not 0 < self.gate_prob < 1:
             raise SettingsError("predictor.mode_switch_prob and gate_prob must be in (0, 1)")
         if self.max_outliers < 1:

@@ -23,7 +23,11 @@ class TargetForecaster:
     ``imm`` / ``cv-kalman``: before each forecast the filter is fed one measurement per
     slot of the true target (truth + N(0, measurement_sigma_m^2) on each of x, y, z) at
     times on the slot grid up to t_s, then predicts. Feeding starts at
-    max(0, t_s - warmup_s) on the first call.
+    max(0, t_s - warmup_s) on the first call. With ``velocity_sigma_m_s`` each measurement
+    also carries the true velocity (as the sim's track does) + N(0, velocity_noise_m_s^2)
+    per axis (default: velocity_sigma_m_s), stated with velocity_sigma_m_s; the position
+    noise is drawn from its own stream, so the same seed with and without the velocity
+    sees the same position fixes.
     ``truth-noise``: truth + N(0, noise_sigma_m^2) on x and y, independently per step;
     sigma_m = noise_sigma_m.
     ``growing-noise``: truth + 0.5 * t * eps on x and y, eps ~ N(0, noise_sigma_m^2), with
@@ -35,7 +39,17 @@ class TargetForecaster:
     """
 
     def __init__(self, settings: ForecastSettings, trajectory: TargetTrajectory, seed: int,
-                 tuning: FilterTuning | None = None, warmup_s: float = 20.0) -> None:
+                 tuning: FilterTuning | None = None, warmup_s: float = 20.0,
+                 velocity_sigma_m_s: float | None = None,
+                 velocity_noise_m_s: float | None = None) -> None:
+        for name, value in (("velocity_sigma_m_s", velocity_sigma_m_s),
+                            ("velocity_noise_m_s", velocity_noise_m_s)):
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"TargetForecaster: {name} must be finite and >= 0")
+        self.velocity_sigma_m_s = velocity_sigma_m_s
+        self.velocity_noise_m_s = (velocity_sigma_m_s if velocity_noise_m_s is None
+                                   else velocity_noise_m_s)
+        self._velocity_rng = np.random.default_rng([int(seed), 3])
         self.settings = settings
         self.trajectory = trajectory
         self.seed = int(seed)
@@ -81,8 +95,13 @@ class TargetForecaster:
         while t <= t_s + tol:
             truth = np.asarray(self.trajectory.position_m(t), dtype=float)
             noisy = truth + self._measure_rng.normal(0.0, 1.0, size=3) * sigma
-            result = self.predictor.update(TargetObservation(t_s=t, position_m=noisy,
-                                                             sigma_m=sigma))
+            vel = None
+            if self.velocity_sigma_m_s is not None:
+                vel = (np.asarray(self.trajectory.velocity_m_s(t), dtype=float)
+                       + self._velocity_rng.normal(0.0, 1.0, size=3) * self.velocity_noise_m_s)
+            result = self.predictor.update(TargetObservation(
+                t_s=t, position_m=noisy, sigma_m=sigma, velocity_m_s=vel,
+                velocity_sigma_m_s=self.velocity_sigma_m_s))
             if not result.used:
                 self.rejected[result.status] = self.rejected.get(result.status, 0) + 1
             self._fed_t_s = t

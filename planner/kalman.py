@@ -23,6 +23,7 @@ from planner.filter_models import (
     FilterTuning,
     MotionModel,
 )
+from planner.forecast_spread import spread_sigma_m, turn_spread
 from planner.types import TargetForecast, TargetObservation
 
 
@@ -219,9 +220,19 @@ class KalmanPredictor:
             out = self._propagate_all(times)
             if out is None:
                 raise PredictorError("forecast is not finite even after a reset")
-        position, sigma, _ = out
+        position, sigma, cov = out
+        x, _ = self._combined()
+        turn_mean, turn_cov = turn_spread(x[POS, 0], x[VEL, 0], float(x[OMEGA, 0]),
+                                          self.tuning.forecast_turn_rate_sigma_rad_s,
+                                          times - self._last_t_s)
+        # the filter's mean stays the forecast; the turn points' own spread about their
+        # mean plus the offset of that mean from the forecast make the added covariance
+        offset = (turn_mean - position)[:, :2]
+        total = cov[:, :2, :2] + turn_cov + offset[:, :, None] * offset[:, None, :]
         return TargetForecast(t_s=times, position_m=position,
-                              sigma_m=np.maximum.accumulate(sigma))
+                              sigma_m=np.maximum.accumulate(sigma),
+                              spread_m=spread_sigma_m(total), covariance_m2=total,
+                              turn_mean_m=turn_mean)
 
     # internals
     def _require_ready(self) -> None:
@@ -231,7 +242,7 @@ class KalmanPredictor:
     def _measurement(self, obs: TargetObservation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         sig = max(float(obs.sigma_m), self.tuning.min_measurement_sigma_m)
         pos = np.asarray(obs.position_m, dtype=float).reshape(3, 1)
-        if obs.velocity_m_s is None:
+        if obs.velocity_m_s is None or not self.tuning.use_velocity:
             h = np.zeros((3, DIM_X))
             h[:, POS] = np.eye(3)
             return pos, h, np.eye(3) * sig**2
@@ -239,16 +250,25 @@ class KalmanPredictor:
         h = np.zeros((6, DIM_X))
         h[:3, POS] = np.eye(3)
         h[3:, VEL] = np.eye(3)
-        r = np.diag([sig**2] * 3 + [self.tuning.velocity_sigma_m_s**2] * 3)
+        r = np.diag([sig**2] * 3 + [self._velocity_sigma(obs)**2] * 3)
         return np.vstack([pos, vel]), h, r
+
+    def _velocity_sigma(self, obs: TargetObservation) -> float:
+        if obs.velocity_sigma_m_s is None:
+            return self.tuning.velocity_sigma_m_s
+        return max(float(obs.velocity_sigma_m_s), self.tuning.min_velocity_sigma_m_s)
 
     def _initialise(self, obs: TargetObservation) -> None:
         pos = np.asarray(obs.position_m, dtype=float)
-        vel = None if obs.velocity_m_s is None else np.asarray(obs.velocity_m_s, dtype=float)
-        self._restart(pos, vel, max(float(obs.sigma_m), self.tuning.min_measurement_sigma_m))
+        vel = None
+        if obs.velocity_m_s is not None and self.tuning.use_velocity:
+            vel = np.asarray(obs.velocity_m_s, dtype=float)
+        self._restart(pos, vel, max(float(obs.sigma_m), self.tuning.min_measurement_sigma_m),
+                      self._velocity_sigma(obs))
         self._last_t_s = float(obs.t_s)
 
-    def _restart(self, pos: np.ndarray, vel: np.ndarray | None, sigma_m: float = 1.0) -> None:
+    def _restart(self, pos: np.ndarray, vel: np.ndarray | None, sigma_m: float = 1.0,
+                 velocity_sigma_m_s: float | None = None) -> None:
         tun = self.tuning
         self._build()
         self._outliers = 0
@@ -261,7 +281,7 @@ class KalmanPredictor:
             p[VEL] = tun.init_velocity_sigma_m_s**2
         else:
             x[VEL, 0] = vel
-            p[VEL] = tun.velocity_sigma_m_s**2
+            p[VEL] = (velocity_sigma_m_s or tun.velocity_sigma_m_s)**2
         p[OMEGA] = tun.init_turn_rate_sigma_rad_s**2
         for model in self.models:
             model.x = x.copy()
@@ -362,6 +382,9 @@ def _invalid(obs: TargetObservation) -> str:
         return "sigma_m must be finite and >= 0"
     if vel is not None and (vel.shape != (3,) or not np.all(np.isfinite(vel))):
         return "velocity_m_s must be 3 finite numbers or None"
+    vsig = obs.velocity_sigma_m_s
+    if vsig is not None and not (math.isfinite(float(vsig)) and float(vsig) >= 0):
+        return "velocity_sigma_m_s must be finite and >= 0, or None"
     return ""
 
 

@@ -30,6 +30,8 @@ class TargetObservation:
     position_m: np.ndarray  # (3,)
     sigma_m: float = 1.0
     velocity_m_s: np.ndarray | None = None
+    # 1-sigma of each velocity component, m/s; None: the filter's velocity_sigma_m_s
+    velocity_sigma_m_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,12 @@ class TargetForecast:
     t_s: np.ndarray  # (L,)
     position_m: np.ndarray  # (L, 3)
     sigma_m: np.ndarray  # (L,) 1-sigma horizontal position uncertainty
+    # The filter's forecasts also state the spread under an unknown turn (planner/
+    # forecast_spread.py); None where the source states none (the noise models):
+    # (L,) 1-sigma, widest horizontal axis, the filter's and the turn-rate's together
+    spread_m: np.ndarray | None = None
+    covariance_m2: np.ndarray | None = None  # (L, 2, 2) horizontal covariance of spread_m
+    turn_mean_m: np.ndarray | None = None  # (L, 3) the position averaged over turn rates
 
 
 @dataclass(frozen=True)

@@ -14,12 +14,16 @@ from the slot where the true velocity jumps (a turn, a stop or a set-off from a 
 to the first slot where the forecast's first-step velocity is within VELOCITY_TOL_M_S
 of the true one, over forecast seeds 0-2 (the contingency branches' detection delay,
 planner/contingency.py, is chosen from this table).
-Forecaster only: no planner, a few seconds in all.
+Then the same delay and the forecast error with the track's velocity fused as a
+measurement (``TargetForecaster(velocity_sigma_m_s=...)``; the daemon fuses the
+velocity a track carries) against positions alone, on the same position fixes.
+Forecaster only: no planner, under a minute in all.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 
@@ -37,6 +41,12 @@ VELOCITY_TOL_M_S = 2.0  # the forecast "knows" a manoeuvre once its velocity is 
 JUMP_M_S = 3.0  # a true velocity change of more than this within one slot is a manoeuvre
 HOVER_M_S = 1.0  # below this the target hovers (planner/contingency.py HOVER_SPEED_M_S)
 DELAY_SEEDS = (0, 1, 2)
+# (label, stated velocity sigma m/s, drawn velocity noise m/s); None: positions only.
+# The demo's sim publishes the exact velocity and the daemon states 1 m/s for it.
+VELOCITY_CASES = (("positions only", None, None),
+                  ("+ velocity, stated 1 m/s, exact (the demo's track)", 1.0, 0.0),
+                  ("+ velocity, stated 1 m/s, noise 1 m/s", 1.0, 1.0))
+VELOCITY_SCENARIOS = (*SCENARIOS, "demo-sinusoid")
 
 
 def measure(name: str, max_outliers: int, confirm: int, seed: int = 0) -> dict:
@@ -60,23 +70,39 @@ def measure(name: str, max_outliers: int, confirm: int, seed: int = 0) -> dict:
             "worst_m": {str(lead): round(worst[lead], 1) for lead in LEADS}}
 
 
-def velocity_delays(name: str, seed: int) -> list[dict]:
+def velocity_delays(name: str, seed: int, velocity_sigma_m_s: float | None = None,
+                    velocity_noise_m_s: float | None = None,
+                    errors: dict | None = None) -> list[dict]:
     """Each manoeuvre of the built-in's target path (kind, time) and the delay until the
-    forecast's velocity is within VELOCITY_TOL_M_S of the truth (None: not within 6 s)."""
+    forecast's velocity is within VELOCITY_TOL_M_S of the truth (None: not within 6 s).
+    A scenario whose forecast is not a filter is forecast by the IMM. ``errors``, when
+    given, receives the forecast's position error per slot at each lead of LEADS."""
     sc = load_scenario(name)
     dt, slots = sc.planner.slot_s, sc.slots
     trajectory = TargetTrajectory(sc.target, sc.duration_s + 60.0)
-    fc = TargetForecaster(sc.forecast, trajectory, seed,
-                          FilterTuning(max_outliers=sc.forecast.max_outliers,
-                                       confirm_outliers=sc.forecast.confirm_outliers))
+    settings = sc.forecast
+    if settings.kind not in ("imm", "cv-kalman"):
+        settings = dataclasses.replace(settings, kind="imm")
+    fc = TargetForecaster(settings, trajectory, seed,
+                          FilterTuning(max_outliers=settings.max_outliers,
+                                       confirm_outliers=settings.confirm_outliers),
+                          velocity_sigma_m_s=velocity_sigma_m_s,
+                          velocity_noise_m_s=velocity_noise_m_s)
     t = dt * np.arange(slots)
     h = 5e-4  # the velocity just after each slot's start (a difference over [t, t + 2h]):
     # a centred one averages the two sides of a corner and misnames stops and reversals
     v_true = np.asarray(trajectory.velocity_m_s(t + h, dt=h))[:, :2]
     v_fc = np.empty_like(v_true)
+    lead_err = {lead: [] for lead in LEADS}
     for k, tk in enumerate(t):
-        b = fc.forecast(float(tk), dt, 2).position_m
+        b = fc.forecast(float(tk), dt, max(LEADS)).position_m
         v_fc[k] = (b[1, :2] - b[0, :2]) / dt
+        truth = np.asarray(trajectory.position_m(tk + dt * np.arange(1, max(LEADS) + 1)))
+        err = np.linalg.norm(b - truth.reshape(-1, 3), axis=1)
+        for lead in LEADS:
+            lead_err[lead].append(float(err[lead - 1]))
+    if errors is not None:
+        errors.update(lead_err)
     out = []
     jump = np.r_[False, np.linalg.norm(np.diff(v_true, axis=0), axis=1) > JUMP_M_S]
     for k in range(1, slots):
@@ -124,10 +150,43 @@ def main(argv: list[str] | None = None) -> int:
             late = len(d) - len(known)
             print(f"| {name.removeprefix('manoeuvre-')} | {kind} | {len(d)} | {span}"
                   + (f" ({late} not within 6 s)" if late else "") + " |")
+    print()
+    vel_rows = velocity_table()
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"gates": rows, "delays": delays}, fh, indent=1)
+            json.dump({"gates": rows, "delays": delays, "velocity": vel_rows}, fh, indent=1)
     return 0 if all(math.isfinite(v) for r in rows for v in r["worst_m"].values()) else 1
+
+
+def velocity_table() -> list[dict]:
+    """The delay and the forecast error with and without the track's velocity (printed
+    as a markdown table; the rows returned)."""
+    print(f"| built-in | track | manoeuvres (seeds {DELAY_SEEDS[0]}-{DELAY_SEEDS[-1]}) | "
+          "delay, s: span (median) | error at lead 1 / 10 slots, m: mean (worst) |")
+    print("| --- | --- | --- | --- | --- |")
+    out = []
+    for name in VELOCITY_SCENARIOS:
+        for label, sigma, noise in VELOCITY_CASES:
+            found, err1, err10 = [], [], []
+            for seed in DELAY_SEEDS:
+                errors: dict = {}
+                found += velocity_delays(name, seed, sigma, noise, errors)
+                err1 += errors[1]
+                err10 += errors[10]
+            d = [m["delay_s"] for m in found if m["delay_s"] is not None]
+            late = len(found) - len(d)
+            span = (f"{min(d)}-{max(d)} ({float(np.median(d)):.1f})" if d else "-") + (
+                f", {late} not within 6 s" if late else "")
+            row = {"scenario": name, "track": label, "manoeuvres": len(found),
+                   "delay_s": d, "not_known": late,
+                   "lead1_mean_m": float(np.mean(err1)), "lead1_worst_m": float(np.max(err1)),
+                   "lead10_mean_m": float(np.mean(err10)),
+                   "lead10_worst_m": float(np.max(err10))}
+            out.append(row)
+            print(f"| {name.removeprefix('manoeuvre-')} | {label} | {len(found)} | {span} | "
+                  f"{row['lead1_mean_m']:.2f} ({row['lead1_worst_m']:.1f}) / "
+                  f"{row['lead10_mean_m']:.2f} ({row['lead10_worst_m']:.1f}) |")
+    return out
 
 
 if __name__ == "__main__":
