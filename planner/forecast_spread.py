@@ -66,3 +66,18 @@ def trusted_slots(forecast: TargetForecast, tolerance_m: float, sigmas: float = 
     spread = forecast.spread_m if forecast.spread_m is not None else forecast.sigma_m
     over = np.nonzero(sigmas * np.asarray(spread, dtype=float) > tolerance_m)[0]
     return int(over[0]) if over.size else int(len(forecast.t_s))
+
+
+def band_trust_weights(forecast: TargetForecast, tolerance_m: float, sigmas: float = 2.0,
+                       floor: float = 0.05) -> np.ndarray:
+    """Per lead, the share (floor..1) of the band's slack penalty a plan should pay
+    there: 1 while the ``sigmas``-sigma spread is within ``tolerance_m``, then
+    (tolerance / spread)^2, so the plan does not commit to where the forecast is a guess."""
+    if not 0.0 <= floor <= 1.0:
+        raise ValueError("band_trust_weights: floor must be in [0, 1]")
+    spread = forecast.spread_m if forecast.spread_m is not None else forecast.sigma_m
+    wide = sigmas * np.asarray(spread, dtype=float)
+    trusted_slots(forecast, tolerance_m, sigmas)  # the same argument checks
+    with np.errstate(divide="ignore"):
+        ratio = np.where(wide > tolerance_m, tolerance_m / np.maximum(wide, 1e-12), 1.0)
+    return np.clip(ratio**2, floor, 1.0)

@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from planner.forecast_spread import trusted_slots
 from planner.predictor import FilterTuning, TargetForecaster
 from planner.targets import TargetTrajectory
 from service.scenario_files import load_scenario
@@ -152,9 +153,12 @@ def main(argv: list[str] | None = None) -> int:
                   + (f" ({late} not within 6 s)" if late else "") + " |")
     print()
     vel_rows = velocity_table()
+    print()
+    trust_rows = trust_table()
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"gates": rows, "delays": delays, "velocity": vel_rows}, fh, indent=1)
+            json.dump({"gates": rows, "delays": delays, "velocity": vel_rows,
+                       "trust": trust_rows}, fh, indent=1)
     return 0 if all(math.isfinite(v) for r in rows for v in r["worst_m"].values()) else 1
 
 
@@ -186,6 +190,59 @@ def velocity_table() -> list[dict]:
             print(f"| {name.removeprefix('manoeuvre-')} | {label} | {len(found)} | {span} | "
                   f"{row['lead1_mean_m']:.2f} ({row['lead1_worst_m']:.1f}) / "
                   f"{row['lead10_mean_m']:.2f} ({row['lead10_worst_m']:.1f}) |")
+    return out
+
+
+TRUST_SCENARIOS = ("demo", "demo-sinusoid", "manoeuvre-corners")
+TRUST_SIGMAS = 2.0  # the planner's margin_sigmas default
+
+
+def trust(name: str, kind: str, seed: int = 0, horizon: int = 100) -> dict:
+    """How far the forecast is right against half the band's width (the slack of a
+    monitor at mid-band), and how far ``trusted_slots`` (the TRUST_SIGMAS spread within
+    that tolerance) says it is: the daemon's track (exact velocity, stated 1 m/s)."""
+    sc = load_scenario(name)
+    dt = sc.planner.slot_s
+    tol = 0.5 * (sc.planner.d_max_m - sc.planner.d_min_m)
+    trajectory = TargetTrajectory(sc.target, sc.duration_s + 60.0)
+    settings = dataclasses.replace(sc.forecast, kind=kind)
+    fc = TargetForecaster(settings, trajectory, seed,
+                          FilterTuning(max_outliers=settings.max_outliers,
+                                       confirm_outliers=settings.confirm_outliers),
+                          velocity_sigma_m_s=1.0, velocity_noise_m_s=0.0)
+    right, trusted, wrong_in, n_in, wrong_out, n_out = [], [], 0, 0, 0, 0
+    for k in range(10, min(sc.slots, 300)):
+        f = fc.forecast(k * dt, dt, horizon)
+        err = np.linalg.norm((np.asarray(trajectory.position_m(f.t_s)) - f.position_m)[:, :2],
+                             axis=1)
+        over = np.nonzero(err > tol)[0]
+        right.append(int(over[0]) if over.size else horizon)
+        n = trusted_slots(f, tol, TRUST_SIGMAS)
+        trusted.append(n)
+        wrong_in += int(np.sum(err[:n] > tol))
+        n_in += n
+        wrong_out += int(np.sum(err[n:] > tol))
+        n_out += horizon - n
+    return {"scenario": name, "kind": kind, "tolerance_m": tol,
+            "right_s_median": float(np.median(right)) * dt,
+            "trusted_s_median": float(np.median(trusted)) * dt,
+            "trusted_s_p10": float(np.percentile(trusted, 10)) * dt,
+            "wrong_within": wrong_in / max(n_in, 1), "wrong_beyond": wrong_out / max(n_out, 1)}
+
+
+def trust_table() -> list[dict]:
+    print(f"| scenario | filter | tolerance (half the band) | forecast right for, s (median) "
+          f"| trusted ({TRUST_SIGMAS:g} sigma spread within it), s: median (p10) | "
+          "leads wrong within the trusted span | leads wrong beyond it |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    out = []
+    for name in TRUST_SCENARIOS:
+        for kind in ("cv-kalman", "imm"):
+            r = trust(name, kind)
+            out.append(r)
+            print(f"| {name} | {kind} | {r['tolerance_m']:g} m | {r['right_s_median']:.1f} | "
+                  f"{r['trusted_s_median']:.1f} ({r['trusted_s_p10']:.1f}) | "
+                  f"{100 * r['wrong_within']:.1f} % | {100 * r['wrong_beyond']:.1f} % |")
     return out
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from planner.forecast_spread import trusted_slots, turn_spread
+from planner.forecast_spread import band_trust_weights, trusted_slots, turn_spread
 from planner.predictor import FilterTuning, ImmPredictor, TargetForecaster, UpdateStatus
 from planner.targets import TargetTrajectory
 from planner.types import TargetForecast, TargetObservation
@@ -130,3 +130,13 @@ def test_forecast_fields_are_additive():
     trajectory = TargetTrajectory(sc.target, sc.duration_s + 60.0)
     noisy = TargetForecaster(sc.forecast, trajectory, 0).forecast(1.0, SLOT_S, 5)
     assert noisy.spread_m is None
+
+
+def test_band_weights_drop_where_the_spread_passes_the_tolerance():
+    f = TargetForecast(t_s=SLOT_S * np.arange(1, 5), position_m=np.zeros((4, 3)),
+                       sigma_m=np.ones(4), spread_m=np.array([1.0, 3.0, 6.0, 100.0]))
+    w = band_trust_weights(f, 6.0, sigmas=2.0)
+    assert w[:2] == pytest.approx([1.0, 1.0])  # 2 and 6 m: within the tolerance
+    assert w[2] == pytest.approx(0.25)  # 12 m of spread against 6 m
+    assert w[3] == pytest.approx(0.05)  # the floor
+    assert trusted_slots(f, 6.0) == int(np.sum(w == 1.0))
