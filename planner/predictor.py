@@ -31,6 +31,11 @@ the square root of the largest eigenvalue of the horizontal 2x2 position covaria
 over the horizon (a later lead is never reported as more certain; with the IMM the
 mixed covariance can dip when the mode weights move).
 
+``spread_m`` / ``covariance_m2`` / ``turn_mean_m`` of a filter's forecast add the spread
+under an unknown turn to that covariance (planner/forecast_spread.py); ``sigma_m`` does
+not include it. An observation's velocity is fused with its position when it carries
+one (its own ``velocity_sigma_m_s`` or the tuning's), unless ``use_velocity`` is off.
+
 ``TargetForecaster`` is the planner-only closed loop's source of forecasts: it wraps
 a filter fed with simulated measurements of the true target, or one of the paper's
 noise models (``truth-noise``, ``growing-noise``, ``perfect``).

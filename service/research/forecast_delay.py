@@ -16,7 +16,10 @@ of the true one, over forecast seeds 0-2 (the contingency branches' detection de
 planner/contingency.py, is chosen from this table).
 Then the same delay and the forecast error with the track's velocity fused as a
 measurement (``TargetForecaster(velocity_sigma_m_s=...)``; the daemon fuses the
-velocity a track carries) against positions alone, on the same position fixes.
+velocity a track carries) against positions alone, on the same position fixes. Last,
+how far the forecast is right against half the band's width, how far its spread under
+an unknown turn says it is (planner/forecast_spread.py ``trusted_slots``), and the
+error of the turn-averaged mean beside the forecast's.
 Forecaster only: no planner, under a minute in all.
 """
 
@@ -211,10 +214,15 @@ def trust(name: str, kind: str, seed: int = 0, horizon: int = 100) -> dict:
                                        confirm_outliers=settings.confirm_outliers),
                           velocity_sigma_m_s=1.0, velocity_noise_m_s=0.0)
     right, trusted, wrong_in, n_in, wrong_out, n_out = [], [], 0, 0, 0, 0
+    far_fc, far_turn = [], []  # errors at leads 25, 50 and the horizon's end
     for k in range(10, min(sc.slots, 300)):
         f = fc.forecast(k * dt, dt, horizon)
         err = np.linalg.norm((np.asarray(trajectory.position_m(f.t_s)) - f.position_m)[:, :2],
                              axis=1)
+        err_turn = np.linalg.norm((np.asarray(trajectory.position_m(f.t_s))
+                                   - f.turn_mean_m)[:, :2], axis=1)
+        far_fc.append(err[[24, 49, horizon - 1]])
+        far_turn.append(err_turn[[24, 49, horizon - 1]])
         over = np.nonzero(err > tol)[0]
         right.append(int(over[0]) if over.size else horizon)
         n = trusted_slots(f, tol, TRUST_SIGMAS)
@@ -227,14 +235,17 @@ def trust(name: str, kind: str, seed: int = 0, horizon: int = 100) -> dict:
             "right_s_median": float(np.median(right)) * dt,
             "trusted_s_median": float(np.median(trusted)) * dt,
             "trusted_s_p10": float(np.percentile(trusted, 10)) * dt,
-            "wrong_within": wrong_in / max(n_in, 1), "wrong_beyond": wrong_out / max(n_out, 1)}
+            "wrong_within": wrong_in / max(n_in, 1), "wrong_beyond": wrong_out / max(n_out, 1),
+            "error_m_leads_25_50_end": [float(x) for x in np.mean(far_fc, axis=0)],
+            "turn_mean_error_m_leads_25_50_end": [float(x) for x in np.mean(far_turn, axis=0)]}
 
 
 def trust_table() -> list[dict]:
     print(f"| scenario | filter | tolerance (half the band) | forecast right for, s (median) "
           f"| trusted ({TRUST_SIGMAS:g} sigma spread within it), s: median (p10) | "
-          "leads wrong within the trusted span | leads wrong beyond it |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+          "leads wrong within the trusted span | leads wrong beyond it | mean error at "
+          "5 / 10 / 20 s, m: forecast (turn-averaged mean) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     out = []
     for name in TRUST_SCENARIOS:
         for kind in ("cv-kalman", "imm"):
@@ -242,7 +253,10 @@ def trust_table() -> list[dict]:
             out.append(r)
             print(f"| {name} | {kind} | {r['tolerance_m']:g} m | {r['right_s_median']:.1f} | "
                   f"{r['trusted_s_median']:.1f} ({r['trusted_s_p10']:.1f}) | "
-                  f"{100 * r['wrong_within']:.1f} % | {100 * r['wrong_beyond']:.1f} % |")
+                  f"{100 * r['wrong_within']:.1f} % | {100 * r['wrong_beyond']:.1f} % | "
+                  + " / ".join(f"{a:.1f} ({b:.1f})" for a, b in zip(
+                      r["error_m_leads_25_50_end"], r["turn_mean_error_m_leads_25_50_end"],
+                      strict=True)) + " |")
     return out
 
 
