@@ -14,7 +14,7 @@ from planner.contingency import MANOEUVRE_SCA_ITER, ManoeuvreDetector
 from planner.grid import shed_grids
 from planner.problem import SubProblem, grid_supported
 from planner.rejoin import RejoinGate, RejoinTuning, rejoin_plan
-from planner.sca import ScaSolver, clip_accel, rollout
+from planner.sca import ScaSolver, rollout_in_envelope
 from planner.settings import PlannerSettings, RotaryWingSettings, VehicleModel
 from planner.shedding import LoadShedder
 from planner.slotscore import band_margin_m, score_plan
@@ -206,9 +206,9 @@ class MpcPlanner:
         if result.status is PlanStatus.FALLBACK:
             # The shifted previous plan, rolled out from the actual state: feasible for
             # the dynamics and the acceleration bound by construction.
-            plan = rollout(np.asarray(state.position_m, float),
-                           np.asarray(state.velocity_m_s, float),
-                           clip_accel(init, self.sca.a_max), st.slot_s)
+            plan = rollout_in_envelope(np.asarray(state.position_m, float),
+                                       np.asarray(state.velocity_m_s, float), init,
+                                       st.slot_s, self.sub.envelope, self.sca.a_max)
             result = PlanResult(status=PlanStatus.FALLBACK, plan=plan,
                                 objective_j=float("nan"), energy_j=float("nan"),
                                 disguise_m2=float("nan"), iterations=result.iterations,
@@ -223,8 +223,9 @@ class MpcPlanner:
             accel = tracking_warm_start(previous, shift, np.asarray(state.position_m, float),
                                         np.asarray(state.velocity_m_s, float), forecast,
                                         st, self.vehicle)
-            plan = rollout(np.asarray(state.position_m, float),
-                           np.asarray(state.velocity_m_s, float), accel, st.slot_s)
+            plan = rollout_in_envelope(np.asarray(state.position_m, float),
+                                       np.asarray(state.velocity_m_s, float), accel,
+                                       st.slot_s, self.sub.envelope, self.sca.a_max)
             result = dataclasses.replace(
                 result, status=PlanStatus.FALLBACK, plan=plan, objective_j=float("nan"),
                 solve_time_s=time.perf_counter() - t_start,

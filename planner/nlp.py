@@ -10,12 +10,14 @@ without it raises ImportError.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
+from planner.envelope import envelope_of
 from planner.power import _EXPONENT, _Z_SCALE
 from planner.sca import clip_accel, disguise_m2, rollout
 from planner.settings import PlannerSettings, VehicleModel
@@ -85,6 +87,7 @@ class NlpPlanner:
         self.mu = mu if mu is not None else (settings.mu_horizontal, settings.mu_vertical)
         self.options = options or NlpOptions()
         self.a_max = vehicle.airframe.a_max_m_s2
+        self.envelope = envelope_of(vehicle.airframe)  # None: the isotropic ball only
         self._build()
 
     # ---- the program, built once --------------------------------------------------------
@@ -97,6 +100,28 @@ class NlpPlanner:
         n2g2 = ca.dot(w, w) - ca.dot(w, v) ** 2 / vv
         return (af.c1_kg_m * speed**3 + af.c2_kg_m3_s4 * n2g2 / (g**2 * speed)
                 + af.mass_kg * g * v[2] + af.mass_kg * ca.dot(a, v))
+
+    def _envelope(self, v, a) -> list:
+        """The exact fixed-wing envelope (planner/envelope.py) in the path frame of the
+        slot's start velocity v: along t = v/|v|, across h = e_z x v / |e_z x v|, normal
+        n = t x h; the lateral limit at the slot's own speed when a stall speed is set."""
+        env, af = self.envelope, self.vehicle.airframe
+        speed = ca.sqrt(ca.dot(v, v))
+        vh = ca.sqrt(v[0] ** 2 + v[1] ** 2 + 1e-9)
+        t = v / speed
+        h = ca.vertcat(-v[1], v[0], 0) / vh
+        n = ca.cross(t, h)
+        along, lat, nrm = ca.dot(a, t), ca.dot(a, h), ca.dot(a, n)
+        tight = 0.1 * EDGE
+        cons = [along <= env.along_max - tight, -along <= env.brake_max - tight,
+                nrm <= env.normal_max - tight, -nrm <= env.normal_max - tight]
+        g = af.gravity_m_s2
+        lat_max = g * math.tan(math.radians(af.bank_max_deg)) - tight
+        cons += [lat <= lat_max, -lat <= lat_max]
+        if af.stall_speed_m_s > 0:  # lat^2 <= g^2 (n^2 - 1), n = (V / V_stall)^2
+            n_load2 = (ca.dot(v, v) / af.stall_speed_m_s**2) ** 2
+            cons.append(lat**2 <= g**2 * (n_load2 - 1) - tight)
+        return cons
 
     def _harvest(self, z):
         sol = self.vehicle.solar
@@ -139,6 +164,8 @@ class NlpPlanner:
             fv = self._power(v, a)
             cons = [ca.dot(a, a) <= (self.a_max - 0.1 * EDGE) ** 2,
                     (p - fv) / P_SCALE_W >= 0, s >= 0]
+            if self.envelope is not None:
+                cons += self._envelope(v, a)
             if st.power_mode != "signed":
                 cons.append(u[3] >= 0)
             if st.power_mode == "abs":

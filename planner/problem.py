@@ -42,8 +42,17 @@ import numpy as np
 import scipy.sparse as sp
 
 from planner.contingency import Branches
+from planner.envelope import envelope_of
 from planner.grid import Grid, set_graded_linearisation
 from planner.power import projection_lambda, rotary_power_w
+from planner.problem_power import (
+    envelope_rows,
+    fixed_wing_power,
+    negative_power_bound,
+    rotary_power,
+    set_envelope_frames,
+    set_negative_power_bound,
+)
 from planner.reachable import trail_band
 from planner.settings import PlannerSettings, RobustBand, RotaryWingSettings, VehicleModel
 from planner.subproblem_data import EDGE, K_E, K_XI, Linearisation, SolveOutput, SolveStatus
@@ -142,8 +151,14 @@ class SubProblem:
                      Q == q_prev + dt * v_prev + 0.5 * dt**2 * A]  # (12c)
         a_max = af.a_max_m_s2 if airframe == "fixed-wing" else self.rotary.a_max_m_s2
         v_max = af.v_max_m_s if airframe == "fixed-wing" else self.rotary.v_max_m_s
-        cons += [cp.norm(A, 2, axis=1) <= a_max - 0.1 * EDGE,
-                 cp.norm(V, 2, axis=1) <= v_max - EDGE]  # (12e)
+        # the acceleration bound: the paper's ball, or the fixed wing's envelope about the
+        # reference direction of flight (linear rows; the ball only where it cuts the box)
+        self.envelope = envelope_of(af) if airframe == "fixed-wing" else None
+        if self.envelope is None or a_max < self.envelope.magnitude_max:
+            cons += [cp.norm(A, 2, axis=1) <= a_max - 0.1 * EDGE]
+        if self.envelope is not None:
+            envelope_rows(self, cons)
+        cons += [cp.norm(V, 2, axis=1) <= v_max - EDGE]  # (12e)
 
         # distance band (12f), (16c) with elastic slack, altitude (12f)
         cons += [cp.norm(Q - self.B, 2, axis=1) <= self.dmax + s_d,
@@ -153,18 +168,22 @@ class SubProblem:
             self._interior_constraints(cons, af)
         self.branches = None  # robust_band = "contingency": planner/contingency.py
         if settings.robust_band is RobustBand.CONTINGENCY:
-            self.branches = Branches(self, cons, a_max, v_max)
+            # the branches keep a ball (planner/contingency.py); under the envelope, the
+            # along-track limit: a sharp turn is recovered by speed as much as by banking
+            a_branch = a_max if self.envelope is None else min(
+                a_max, max(self.envelope.along_max, self.envelope.brake_max))
+            self.branches = Branches(self, cons, a_branch, v_max)
 
         if airframe == "fixed-wing":
-            p_hat = self._fixed_wing_power(cons, v_prev)
+            p_hat = fixed_wing_power(self, cons)
         else:
-            p_hat = self._rotary_power(cons, v_prev)
+            p_hat = rotary_power(self, cons)
         self.power_bound_expr = p_hat  # kept for tests: P_hat_k per slot
         cons += [p >= p_hat]
         if settings.power_mode != "signed":
             cons += [p >= 0]
         if settings.power_mode == "abs" and airframe == "fixed-wing":
-            self.negative_power_bound_expr = self._negative_power_bound()
+            self.negative_power_bound_expr = negative_power_bound(self)
             cons += [p >= self.negative_power_bound_expr]  # |F V| >= -F V too
 
         # reserve (18) as a recursion: e_k = e_{k-1} - delta (p_k - Ps_k), e_k >= -s_E
@@ -252,129 +271,10 @@ class SubProblem:
                  cp.sum(cp.multiply(self.Nrm_i, qi), axis=1) - self.nb_i
                  >= self.dmin_i - self._inner_sel @ self.s_d]
 
-    # ---- power surrogates ---------------------------------------------------------
-    def _fixed_wing_power(self, cons: list, v_prev) -> cp.Expression:
-        """P_hat_k of (13) with the load-factor bound and the telescoped m a.v."""
-        L, dt, m, g = self.L, self._dt, self._m, self._g
-        af = self.vehicle.airframe
-        A, V = self.A, self.V
-        Vk = V[:-1]  # v_1..v_{L-1}: power slots 1..L-1 (slot 0 uses the known v0)
-        Vs = Vk
-        P = cp.Parameter
-        if self.coarse:
-            # a coarse stage's power at the mean velocity of its slots' starts, the
-            # midpoint rule of the uniform grid's per-slot sum (docs/planner.md)
-            Vs = Vk + cp.multiply(self._w_coef, A[1:])
-            self.Uw = P((L - 1, 3), name="uw")  # unit vectors of that velocity's reference
-        self.U = P((L, 3), name="u")  # unit vectors of v^(l)_1..v^(l)_L
-        self.s0 = P(nonneg=True, name="s0")  # |v0|
-        self.lin_v = P((L - 1, 3), name="lin_v")  # -m/delta v^(l)_k, k = 1..L-1
-        self.lin_a = P((L, 3), name="lin_a")  # -m delta a^(l)_k
-        gamma1 = cp.sum(cp.multiply(self.U, V), axis=1)  # (15a) at v_1..v_L
-        zeta = cp.Variable(L, name="zeta")  # (14c) slack, slots 0..L-1
-        gg = cp.Variable(L, name="gg")  # >= |u_k|^2 / zeta_k (induced-drag term)
-        r = cp.Variable(L - 1, name="r")  # >= |v_k|, k = 1..L-1
-        cons += [gamma1 >= af.v_min_m_s + EDGE,  # (16a)
-                 V[:, 2] <= (af.sin_climb_max - 0.1 * EDGE) * gamma1,  # (1f), (16a)
-                 -V[:, 2] <= (af.sin_dive_max - 0.1 * EDGE) * gamma1,  # dive (model-notes 8)
-                 zeta[0] <= self.s0, zeta >= af.v_min_m_s,  # (14e)
-                 cp.norm(Vs, 2, axis=1) <= r]
-        if self.coarse:
-            cons += [zeta[1:] <= cp.sum(cp.multiply(self.Uw, Vs), axis=1)]
-        else:
-            cons += [zeta[1:] <= gamma1[:-1]]
-        extra = 0
-        if self.settings.load_factor_bound == "projection":
-            self.c0 = P(3, name="c0")  # g e_z - lambda_0 v0
-            self.Lam = P((L - 1, 3), name="lam")  # lambda_k repeated on 3 columns
-            u = cp.vstack([cp.reshape(A[0] + self.c0, (1, 3), order="C"),
-                           A[1:] + np.array([0.0, 0.0, g]) - cp.multiply(self.Lam, Vs)])
-        else:  # the paper's (13): c2 (v_x^2 + v_y^2) / xi + c2 |a|^2 / (g^2 zeta)
-            self.G2 = P((L - 1, 3), name="g2")  # 3 |v| v at v^(l)_k, / K_XI
-            self.g2c = P(L - 1, name="g2c")  # -2 |v|^3 at v^(l)_k, / K_XI
-            xi = cp.Variable(L - 1, name="xi")  # in units of K_XI
-            h = cp.Variable(L - 1, name="h")  # >= |v_h|^2 / xi
-            cons += [xi <= cp.sum(cp.multiply(self.G2, Vs), axis=1) + self.g2c,  # (16b)
-                     xi >= af.v_min_m_s**3 / K_XI,  # (14e)
-                     cp.SOC(xi + h, cp.hstack([2 * Vs[:, :2],
-                                               cp.reshape(xi - h, (L - 1, 1), order="C")]),
-                            axis=1)]
-            u = A
-            extra = cp.hstack([np.zeros(1), (af.c2_kg_m3_s4 / K_XI) * h])
-        self.epigraph = {"zeta": zeta, "gg": gg, "r": r, "u": u, "gamma1": gamma1}  # for tests
-        cons += [cp.SOC(zeta + gg, cp.hstack([2 * u, cp.reshape(zeta - gg, (L, 1), order="C")]),
-                        axis=1)]
-        if self.coarse:  # m/(2 h_k) |v_{k+1}|^2
-            kin_next = cp.multiply(m / (2 * self.stage_s), cp.sum_squares(V, axis=1))
-        else:
-            kin_next = (m / (2 * dt)) * cp.sum_squares(V, axis=1)  # m/(2 delta) |v_{k+1}|^2
-        lin_a = cp.sum(cp.multiply(self.lin_a, A), axis=1)  # tangent of -m delta/2 |a_k|^2
-        rest = cp.hstack([np.zeros(1),
-                          af.c1_kg_m * 1000.0 * cp.power(r / 10.0, 3) + m * g * Vs[:, 2]
-                          + cp.sum(cp.multiply(self.lin_v, Vk), axis=1)])
-        return (rest + extra + (af.c2_kg_m3_s4 / g**2) * gg + kin_next + lin_a
-                + self.pconst)
-
-    def _negative_power_bound(self) -> cp.Expression:
-        """A convex upper bound of -F V (for power_mode "abs", the paper's |F| V).
-
-        -F V = -c1 V^3 - c2 n^2/V - m g v_z - m a.v <= -c1 Gamma2(v) - m g v_z
-        - m/(2 delta) tangent(|v_{k+1}|^2) + m/(2 delta) |v_k|^2 + m delta/2 |a_k|^2
-        (the induced-drag term is dropped, being <= 0). Slot 0 is exact but for that term.
-        """
-        L, dt, m, g = self.L, self._dt, self._m, self._g
-        A, V = self.A, self.V
-        Vs = V[:-1]
-        P = cp.Parameter
-        self.neg_a0 = P(3, name="neg_a0")  # -m v0
-        self.neg_c = P(L, name="neg_c")  # constants
-        self.neg_G2 = P((L - 1, 3), name="neg_g2")  # -c1 grad of Gamma2 at v^(l)_k
-        self.neg_vn = P((L - 1, 3), name="neg_vn")  # -m/delta v^(l)_{k+1}
-        rest = (cp.sum(cp.multiply(self.neg_G2, Vs), axis=1) - m * g * Vs[:, 2]
-                + cp.sum(cp.multiply(self.neg_vn, V[1:]), axis=1)
-                + (m / (2 * dt)) * cp.sum_squares(Vs, axis=1)
-                + (m * dt / 2) * cp.sum_squares(A[1:], axis=1))
-        return cp.hstack([cp.reshape(self.neg_a0 @ A[0], (1,), order="C"), rest]) + self.neg_c
-
-    def _set_negative_power_bound(self, v0: np.ndarray, vr: np.ndarray) -> None:
-        L, dt, m, g = self.L, self._dt, self._m, self._g
-        c1 = self.vehicle.airframe.c1_kg_m
-        grad, const = cube_tangent(vr[1:L])  # (15b) at v^(l)_1..v^(l)_{L-1}
-        vn = vr[2:L + 1]
-        self.neg_a0.value = -m * v0
-        self.neg_G2.value = -c1 * grad
-        self.neg_vn.value = -(m / dt) * vn
-        neg_c = np.empty(L)
-        neg_c[0] = -c1 * float(np.linalg.norm(v0)) ** 3 - m * g * v0[2]
-        neg_c[1:] = -c1 * const + (m / (2 * dt)) * np.sum(vn * vn, axis=1)
-        self.neg_c.value = neg_c
-
-    def _rotary_power(self, cons: list, v_prev) -> cp.Expression:
-        """Rotary-wing power (20)+(21) with the SCA bound of the induced term."""
-        L = self.L
-        rw = self.rotary
-        V = self.V
-        P = cp.Parameter
-        self.y_ref = P(L - 1, nonneg=True, name="y_ref")
-        self.vh_ref = P((L - 1, 2), name="vh_ref")  # 2 v_h^(l) / v0^2
-        self.y_const = P(L - 1, name="y_const")
-        Vs = V[:-1]
-        y = cp.Variable(L - 1, name="y")
-        r = cp.Variable(L - 1, name="r")
-        cons += [cp.norm(Vs[:, :2], 2, axis=1) <= r, y >= 1e-3,
-                 # 1/y^2 <= y^2 + |v_h|^2/v0^2, right side linearised (a lower bound)
-                 cp.power(y, -2) <= cp.multiply(2 * self.y_ref, y)
-                 + cp.sum(cp.multiply(self.vh_ref, Vs[:, :2]), axis=1) + self.y_const]
-        parasite = 0.5 * rw.fuselage_drag_ratio * rw.air_density_kg_m3 * rw.rotor_solidity \
-            * rw.disc_area_m2
-        rest = (rw.blade_profile_power_w * (1 + 3 * cp.sum_squares(Vs[:, :2], axis=1)
-                                            / rw.tip_speed_m_s**2)
-                + rw.induced_power_w * y + parasite * 1000.0 * cp.power(r / 10.0, 3)
-                + rw.mass_kg * rw.gravity_m_s2 * Vs[:, 2])
-        return cp.hstack([cp.Constant(np.zeros(1)), rest]) + self.pconst
-
     # ---- numbers --------------------------------------------------------------------
     def set_linearisation(self, lin: Linearisation) -> None:
+        if self.envelope is not None:  # the path frames of the reference's stage starts
+            set_envelope_frames(self, lin.ref_velocity_m_s[:self.L])
         if self.coarse:  # reference on the stage points, forecast on the slot points
             set_graded_linearisation(self, lin)
             return
@@ -457,7 +357,7 @@ class SubProblem:
 
         self.pconst.value = pconst
         if hasattr(self, "neg_c"):
-            self._set_negative_power_bound(lin.v0, vr)
+            set_negative_power_bound(self, lin.v0, vr)
 
     def prepare(self) -> None:
         """Compile the direct path now (cvxpy's one-off canonicalisation, ~0.2-1 s)

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from planner.envelope import AccelEnvelope, project
 from planner.power import program_solar_line
 from planner.problem import Linearisation, SolveStatus, SubProblem
 from planner.slotscore import band_margin_m
@@ -151,3 +152,20 @@ class ScaSolver:
                           solver_time_s=solver_time, slack_dist_m=best.slack_dist_m,
                           slack_energy_j=best.slack_energy_j,
                           objective_history=tuple(history), message=message)
+
+
+def rollout_in_envelope(q0: np.ndarray, v0: np.ndarray, accel: np.ndarray, slot_s: float,
+                        env: AccelEnvelope | None, a_max: float) -> Plan:
+    """``rollout`` with each slot's acceleration first clipped to the ball |a| <= a_max,
+    then (``env`` not None) projected onto the fixed-wing envelope in the path frame of
+    that slot's own start velocity: every slot keeps the exact envelope (a fallback plan
+    flown as it is)."""
+    a = clip_accel(np.asarray(accel, dtype=float), a_max)
+    if env is None:
+        return rollout(q0, v0, a, slot_s)
+    out = np.empty_like(a)
+    v = np.asarray(v0, dtype=float)
+    for k in range(a.shape[0]):  # sequential: each frame is the state the last slot left
+        out[k] = project(v, a[k], env)
+        v = v + slot_s * out[k]
+    return rollout(q0, v0, out, slot_s)

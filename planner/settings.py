@@ -82,6 +82,7 @@ class RobustBand(enum.StrEnum):
 
 
 AIRFRAMES = tuple(a.value for a in Airframe)
+ACCEL_MODELS = ("isotropic", "fixed-wing")
 POWER_MODES = tuple(m.value for m in PowerMode)
 LOAD_FACTOR_BOUNDS = tuple(b.value for b in LoadFactorBound)
 SOLAR_BOUNDS = tuple(b.value for b in SolarBound)
@@ -107,8 +108,22 @@ class FixedWingSettings:
     # the paper bounds ascent only; a real airframe limits dives too
     sin_dive_max: float = key(0.7, "sine of the steepest dive", gt=0, lt=1)
     bank_max_deg: float = key(55.0, "bank angle limit, deg, of the daemon's commands and "
-                              "the simulator's guidance (the planner does not use it)",
-                              gt=0, lt=90)
+                              "the simulator's guidance; with accel_model fixed-wing also "
+                              "the planner's (lateral acceleration g tan(bank))", gt=0, lt=90)
+    accel_model: str = key("isotropic", "the planner's acceleration bound: isotropic = the "
+                           "paper's ball |a| <= a_max; fixed-wing = the envelope along, "
+                           "across and normal to the flight path (planner/envelope.py)",
+                           choices=ACCEL_MODELS)
+    accel_along_max_m_s2: float = key(2.0, "fixed-wing: largest acceleration along the path "
+                                      "(thrust and the speed loop), m/s^2", gt=0)
+    brake_max_m_s2: float = key(1.8, "fixed-wing: largest deceleration along the path "
+                                "(drag at idle and the speed loop), m/s^2", gt=0)
+    accel_normal_max_m_s2: float = key(2.0, "fixed-wing: largest acceleration normal to the "
+                                       "path in its vertical plane (what TECS delivers), "
+                                       "m/s^2", gt=0)
+    stall_speed_m_s: float = key(0.0, "fixed-wing: 1 g stall speed, m/s; the lateral limit is "
+                                 "also g sqrt(n^2 - 1) with n = (v_min / stall)^2 "
+                                 "(0 = bank limit only)", ge=0)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -116,6 +131,10 @@ class FixedWingSettings:
             raise SettingsError("fixed_wing.v_min_m_s",
                                 f"must be below fixed_wing.v_max_m_s ({self.v_max_m_s:g}), "
                                 f"got {show(self.v_min_m_s)}")
+        if self.accel_model == "fixed-wing" and self.stall_speed_m_s >= self.v_min_m_s:
+            raise SettingsError("fixed_wing.stall_speed_m_s",
+                                f"must be below fixed_wing.v_min_m_s ({self.v_min_m_s:g}) "
+                                f"with accel_model fixed-wing, got {show(self.stall_speed_m_s)}")
 
 
 @dataclass(frozen=True)

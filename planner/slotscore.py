@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.envelope import envelope_excess
 from planner.power import count_power, solar_power_w, thrust_power_w
 from planner.reachable import reach_margin_m
 from planner.settings import PlannerSettings, VehicleModel
@@ -28,6 +29,9 @@ class SlotScore:
     slack_energy_j: float  # reserve slack
     violation: float  # worst violation of a hard bound (m/s, m/s^2, m, sine): 0 = feasible
     slack_dist_max_m: float = 0.0  # the largest per-slot distance-band slack
+    # accel_model fixed-wing: the worst excess over the exact envelope on any slot, m/s^2
+    # (the executed slot 0's enters ``violation``; see score_plan)
+    envelope_excess_m_s2: float = 0.0
 
     def feasible(self, tol: float = 1e-6) -> bool:
         return self.violation <= tol
@@ -72,6 +76,14 @@ def score_plan(plan: Plan, state: MonitorState, forecast: TargetForecast,
     viol = [np.linalg.norm(a, axis=1) - af.a_max_m_s2, speed - af.v_max_m_s,
             af.v_min_m_s - speed, v[1:, 2] - af.sin_climb_max * speed,
             -v[1:, 2] - af.sin_dive_max * speed, st.z_min_m - q[1:, 2], q[1:, 2] - st.z_max_m]
+    env_excess = 0.0
+    if af.accel_model == "fixed-wing":
+        # the exact envelope in each slot's own path frame; a hard bound on the slot
+        # flown now, scored on the rest (the program holds it about the reference's frame)
+        excess = envelope_excess(v[:-1], a, af)
+        env_excess = float(np.max(excess))
+        viol.append(excess[:1])
     violation = float(max(0.0, max(float(np.max(x)) for x in viol)))
     return SlotScore(float(objective), energy, disguise, float(np.sum(slack_d)), slack_e,
-                     violation, slack_dist_max_m=float(np.max(slack_d)))
+                     violation, slack_dist_max_m=float(np.max(slack_d)),
+                     envelope_excess_m_s2=env_excess)

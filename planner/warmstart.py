@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from planner.envelope import envelope_of, project
 from planner.sca import clip_accel, clip_speed
 from planner.settings import PlannerSettings, VehicleModel
 from planner.slotscore import band_margin_m
@@ -81,7 +82,10 @@ def _limit(v: np.ndarray, a: np.ndarray, dt: float, vehicle: VehicleModel) -> np
             break
         a = a_new
     n = float(np.linalg.norm(a))
-    return a * (a_max / n) if n > a_max else a
+    a = a * (a_max / n) if n > a_max else a
+    env = envelope_of(af)
+    # the fixed wing: along, across and normal to the path of this slot's start velocity
+    return a if env is None else project(v, a, env)
 
 
 def _altitude_guard(z: float, vz: float, az: float, settings: PlannerSettings,

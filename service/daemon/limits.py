@@ -29,6 +29,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from planner.envelope import envelope_of, orbit_check_for
 from planner.sca import clip_speed
 from planner.settings import FixedWingSettings
 from service.daemon.vehicle import Envelope
@@ -114,12 +115,24 @@ def planning_airframe(airframe: FixedWingSettings, envelope: Envelope) -> FixedW
     a_bank = g * math.tan(math.radians(min(max(envelope.bank_max_deg, 1.0), 80.0)))
     sin_climb = math.sin(math.radians(max(envelope.pitch_max_deg, 1.0)))
     sin_dive = math.sin(math.radians(max(-envelope.pitch_min_deg, 1.0)))
-    return replace(airframe, v_min_m_s=max(airframe.v_min_m_s, v_min),
-                   v_max_m_s=min(airframe.v_max_m_s, v_max),
-                   a_max_m_s2=min(airframe.a_max_m_s2, a_bank),
-                   sin_climb_max=min(airframe.sin_climb_max, sin_climb),
-                   sin_dive_max=min(airframe.sin_dive_max, sin_dive),
-                   bank_max_deg=min(airframe.bank_max_deg, envelope.bank_max_deg))
+    planned = replace(airframe, v_min_m_s=max(airframe.v_min_m_s, v_min),
+                      v_max_m_s=min(airframe.v_max_m_s, v_max),
+                      sin_climb_max=min(airframe.sin_climb_max, sin_climb),
+                      sin_dive_max=min(airframe.sin_dive_max, sin_dive),
+                      bank_max_deg=min(airframe.bank_max_deg, envelope.bank_max_deg))
+    env = envelope_of(planned)
+    if env is not None:
+        # the fixed-wing model bounds the turn by the (capped) bank itself; the ball only
+        # has to stay outside the envelope's box
+        return replace(planned, a_max_m_s2=min(airframe.a_max_m_s2, env.magnitude_max))
+    return replace(planned, a_max_m_s2=min(airframe.a_max_m_s2, a_bank))
+
+
+def orbit_note(airframe: FixedWingSettings, d_min_m: float, d_max_m: float) -> str:
+    """What the daemon says at engagement about a hovering target: whether the band
+    admits an orbit at the planning airframe's v_min under its lateral limit
+    (planner/envelope.py ``orbit_check``)."""
+    return orbit_check_for(airframe, d_min_m, d_max_m).message
 
 
 def start_velocity_in_range(velocity_m_s: np.ndarray, airframe: FixedWingSettings
