@@ -22,6 +22,10 @@ SCA objective is non-increasing):
   bounds). Power is then counted as max(0, P_hat) (``clip``) or P_hat (``signed``).
 - Solar: a line below (5) on [z_min, z_max] (planner/power.py).
 - Disguise: -f is replaced by minus its tangent (f convex, so an upper bound of -f).
+- Acceleration: the paper's ball, or (``accel_model = "fixed-wing"``) the envelope's
+  linear rows in the path frame of the reference velocity (exact about it; docs/model.md).
+
+The airframe terms (power surrogates, envelope rows) are in planner/problem_power.py.
 
 Time grid: by default the decisions live on planner/grid.py's stages (a whole number of
 slots each, one acceleration per stage; docs/planner.md), the paper's uniform grid being
