@@ -165,7 +165,9 @@ def start_state_in_bounds(position_m: np.ndarray, velocity_m_s: np.ndarray,
     speed = float(np.linalg.norm(vel))
     if not (math.isfinite(speed) and speed > 0.0):
         return pos, vel
-    a = START_PULLOUT_SHARE * airframe.a_max_m_s2
+    env = envelope_of(airframe)  # the fixed wing pulls out with its normal acceleration
+    a = START_PULLOUT_SHARE * (airframe.a_max_m_s2 if env is None
+                               else min(airframe.a_max_m_s2, env.normal_max))
     up_max = min(airframe.sin_climb_max * speed, math.sqrt(2.0 * a * max(z_max_m - pos[2], 0)))
     down_max = min(airframe.sin_dive_max * speed, math.sqrt(2.0 * a * max(pos[2] - z_min_m, 0)))
     vz = min(max(vel[2], -down_max), up_max)
