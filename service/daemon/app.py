@@ -16,7 +16,7 @@ from typing import Any
 from service.daemon import systemd_notify
 from service.daemon.config import DaemonConfig, config_to_dict, signing_key_bytes
 from service.daemon.control_loop import ControlLoop
-from service.daemon.limits import limits_summary, orbit_note
+from service.daemon.limits import limits_summary
 from service.daemon.loop_stats import unix_monotonic
 from service.daemon.mavlink import MavlinkIO
 from service.daemon.planner_worker import PlannerWorker, worker_nice
@@ -135,8 +135,6 @@ async def run_daemon(cfg: DaemonConfig, record_dir: str | None = None,
         systemd_notify.status("running")
         log.info("shadowwing running: vehicle %s, target %s, mavlink %s", cfg.ids.vehicle_id,
                  cfg.ids.target_id, m.url)
-        log.info("hovering target (configured airframe): %s", orbit_note(
-            cfg.vehicle.airframe, cfg.planner.d_min_m, cfg.planner.d_max_m))
         await loop.run(stop)
     finally:
         systemd_notify.stopping()

@@ -12,7 +12,7 @@ from typing import Any
 
 from planner.settings import FixedWingSettings, PlannerSettings, VehicleModel
 from service.daemon.adapters import make_adapter
-from service.daemon.limits import envelope_from, limits_summary, planning_airframe
+from service.daemon.limits import envelope_from, limits_summary, orbit_note, planning_airframe
 from service.daemon.vehicle import Envelope
 from wire.geodesy import Home
 from wire.modes import FLAVORS, Flavor
@@ -92,6 +92,8 @@ class AutopilotSetup:
         if self.envelope is not None and self.home is not None and self._configuring is None:
             settings, vehicle = planner_model(self.cfg, self.envelope, self.home)
             self._planning_airframe = vehicle.airframe
+            log.info("hovering target (envelope in force): %s", orbit_note(
+                vehicle.airframe, settings.d_min_m, settings.d_max_m))
             self._configuring = asyncio.ensure_future(self.worker.configure(settings, vehicle))
 
     def _strategy(self) -> str:
