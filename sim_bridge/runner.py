@@ -164,7 +164,7 @@ class SimHandle:
         trajectory = self.trajectory
         self.target_publisher = TargetPublisher(
             trajectory, o.home, o.zenoh_config, o.zenoh_listen, o.zenoh_connect,
-            rate_hz=10.0, target_id="target-1", seed=seed, clock=self.sim_clock,
+            target_id="target-1", seed=seed, clock=self.sim_clock,
             faults=self.faults)
 
     # -- clock and accessors ----------------------------------------------------------
