@@ -334,8 +334,10 @@ class MultirotorMotion:
         i = 0
         while span <= duration_s + 10.0 or len(legs) <= len(pts):
             legs.append((here, pts[i], speeds[i], i))
-            # a lower bound of the leg's time: the phases built from it last longer
-            span += float(np.linalg.norm(pts[i] - here)) / speeds[i] + s.pause_s + 1e-3
+            # a lower bound of the leg's time from rest to rest: the phases last longer
+            length = float(np.linalg.norm(pts[i] - here))
+            span += max(length / speeds[i], 2.0 * math.sqrt(length / s.accel_max_m_s2)) \
+                + s.pause_s + 1e-3
             here, i = pts[i], (i + 1) % len(pts)
         return legs
 
