@@ -1,9 +1,6 @@
-"""Contingency (scenario) MPC against a target that manoeuvres without warning.
-
-Pure computation, no I/O; frame x east, y north, z up, metres about home. Besides the
-main plan, subproblem (19) carries ``BRANCH_COUNT`` branch plans, one per manoeuvre the
-forecast cannot know yet, that share the first accelerations and must each keep the band
-about their own target path (docs/manoeuvres.md, *What is there*).
+"""Contingency (scenario) MPC against a target that manoeuvres without warning: the
+main plan of subproblem (19) plus one branch plan per manoeuvre the forecast cannot know
+yet, each keeping the band about its own target path (docs/manoeuvres.md, *What is there*).
 """
 
 from __future__ import annotations

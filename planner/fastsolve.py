@@ -1,17 +1,6 @@
-"""A direct Clarabel path for subproblem (19): cvxpy describes and compiles the
-problem once; each solve only maps the parameter values to the conic data by one
-sparse matrix product and hands the numbers to a Clarabel solver kept alive between
-solves (``DefaultSolver.update``), skipping cvxpy's per-solve reduction chain.
-
-The conic program is cvxpy's own (``Problem.get_problem_data(cp.CLARABEL)``), so
-the fast path solves exactly the same program as ``SubProblem.solve_cvxpy``: only
-the bookkeeping around the solver differs. The mapping is
-
-    [A_vals; b_vals] = R @ theta,   [c; d] = Q @ theta,
-
-with theta the flattened parameter vector (plus a trailing 1), R and Q cvxpy's
-reduced parameter tensors; the sparsity pattern of A is fixed, so Clarabel can be
-updated in place instead of rebuilt.
+"""The direct Clarabel path for subproblem (19): cvxpy compiles the problem once, each
+solve maps the parameters to the conic data by one sparse product and updates a Clarabel
+solver kept alive between solves (docs/planner.md, *The direct Clarabel path*).
 """
 
 from __future__ import annotations
@@ -42,14 +31,10 @@ _STATUS = {
 }
 
 
-# Clarabel 0.11 counts time left over from earlier data updates into a reused solver's
-# solve_time and its MaxTime check (oxfordcontrol/Clarabel.rs issue 233; measured with
-# 0.11.1 on a small QP: reported time median 1.3 ms over the first 100 updates, 4.6 ms
-# over updates 3,900-4,000, while the wall time stayed at 0.5-0.8 ms). A daemon reusing
-# one solver for hours would see every solve cut short at once (the 30-min soak of
-# 2026-12-16: planning failed for good after ~3,500 slots). So the time limit of a
-# reused solver is widened by the overhead its last solve reported, and the solver is
-# rebuilt once that passes PHANTOM_REBUILD_S.
+# A reused Clarabel 0.11 solver counts time left over from earlier data updates into its
+# MaxTime check (https://github.com/oxfordcontrol/Clarabel.rs/issues/233), which starves a
+# long flight (docs/reliability.md): so its limit is widened by the leftover and it is
+# rebuilt once the leftover passes this.
 PHANTOM_REBUILD_S = 0.010
 
 

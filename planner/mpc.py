@@ -83,7 +83,7 @@ class MpcPlanner:
                 raise ValueError("planner method 'nlp' models the fixed-wing airframe only")
             from planner.nlp import NlpOptions, NlpPlanner  # optional dependency (casadi)
 
-            if nlp_options is None:  # settings may carry them (service/bench.py missions)
+            if nlp_options is None:  # settings may carry them (service/bench/missions.py)
                 nlp_options = getattr(settings, "nlp_options", None) or NlpOptions(
                     time_limit_s=settings.time_budget_s)
             self.nlp = NlpPlanner(settings, vehicle, self.horizon, mu=self.sub.mu,

@@ -1,10 +1,6 @@
-"""A direct NLP planner for one slot: the exact problem (12) with the objective of (19),
-solved through CasADi by fatrop (a structure-exploiting interior point) or by IPOPT, the
-checked reference. The formulation and its scaling: docs/model.md, *The exact-problem
-planner*; the measurements: docs/bench.md, *The NLP planner on fatrop*.
-
-CasADi is an optional dependency (``pip install shadowwing[nlp]``); importing this module
-without it raises ImportError.
+"""The exact-problem planner for one slot: problem (12) with the objective of (19), solved
+through CasADi by fatrop or by IPOPT, the checked reference (docs/model.md, *The
+exact-problem planner*). CasADi is optional (``pip install shadowwing[nlp]``).
 """
 
 from __future__ import annotations
@@ -34,7 +30,7 @@ P_SCALE_W = 100.0
 
 @dataclass(frozen=True)
 class NlpOptions:
-    solver: str = "fatrop"  # IPOPT is the checked reference (service/bench.py)
+    solver: str = "fatrop"  # IPOPT: the checked reference (service/bench/per_slot.py)
     # the interior-point method's optimality tolerance (fatrop: on the scaled objective;
     # 1e-6 there stalls at the iteration cap on a third of the slots, docs/bench.md)
     tol: float = 1e-4

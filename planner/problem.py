@@ -1,39 +1,6 @@
-"""The per-slot convex subproblem (19), described once as a cvxpy DPP problem.
-
-Only numbers change between SCA iterations and slots: every linearisation point,
-the forecast, the current state and the energy budget are ``cp.Parameter``s, so
-cvxpy compiles the problem once and Clarabel re-solves it.
-
-Indexing over a horizon of L slots: state 0 is now (q0, v0, known); decisions are
-the accelerations a_0..a_{L-1}; states q_1..q_L and v_1..v_L follow from (12c)-(12d).
-Slot k's power uses (v_k, a_k). Positions are relative to q0 (numerical scaling).
-
-Soundness (every convexification is a valid bound at every point, tight at the
-linearisation point, so each subproblem is an inner approximation of (12) and the
-SCA objective is non-increasing):
-- (15a) zeta_k <= Gamma1(v_k) and the speed/pitch bounds (12g) on Gamma1.
-- (15b) xi_k <= Gamma2(v_k).
-- (15c) with the gradient corrected: d_hat = n_k . (q_k - b_k), n_k the unit vector
-  from b_k to q_k^(l).
-- Load factor: the projection bound of planner/power.py (a true upper bound, tight
-  at the linearisation point); the paper's (9) as the option ``paper``.
-- m a.v: per slot, m a_k.v_k = m/(2 delta) (|v_{k+1}|^2 - |v_k|^2) - m delta/2 |a_k|^2
-  (exact under (12d)); the two concave terms are replaced by their tangents (upper
-  bounds). Power is then counted as max(0, P_hat) (``clip``) or P_hat (``signed``).
-- Solar: a line below (5) on [z_min, z_max] (planner/power.py).
-- Disguise: -f is replaced by minus its tangent (f convex, so an upper bound of -f).
-- Acceleration: the paper's ball, or (``accel_model = "fixed-wing"``) the envelope's
-  linear rows in the path frame of the reference velocity (exact about it; docs/model.md).
-
-The airframe terms (power surrogates, envelope rows) are in planner/problem_power.py.
-
-Time grid: by default the decisions live on planner/grid.py's stages (a whole number of
-slots each, one acceleration per stage; docs/planner.md), the paper's uniform grid being
-one stage per slot; L below is then the number of stages.
-
-Elastic slack: the distance band carries a per-slot slack s_d >= 0 and the reserve
-constraint a scalar slack s_E >= 0 (J), both penalised in the objective and
-reported, so a noisy forecast or an unkeepable reserve never makes the loop fail.
+"""The per-slot convex subproblem (19), described once as a cvxpy DPP problem whose
+numbers (linearisation points, forecast, state, energy budget) are parameters, so it is
+compiled once and re-solved (docs/model.md, *The convex subproblem*).
 """
 
 from __future__ import annotations

@@ -1,34 +1,6 @@
-"""Where a manoeuvring target can be, and the robust distance bands built on it.
-
-Pure computation, no I/O. Frame: x east, y north, z up, metres about home.
-
-Reachable set. A target whose acceleration is bounded by ``a`` (|a| <= a) and whose
-speed is bounded by ``v_max`` is, after a lead time tau, inside the disc about its
-constant-velocity extrapolation p0 + v tau of radius
-
-    r(tau) = min(a tau^2 / 2, (|v| + v_max) tau)
-
-The first term integrates the worst acceleration twice; the second is the triangle
-inequality |p(tau) - p0 - v tau| <= |p(tau) - p0| + |v| tau. Both are outer bounds, so
-their minimum is one. The limits are per target type (``TARGET_TYPES``): a rotary wing
-can stop and reverse (speed_min 0), a fixed wing cannot (speed_min > 0; the disc is
-then an outer bound too, only looser).
-
-Robust bands (``PlannerSettings.robust_band``, docs/manoeuvres.md):
-
-* ``reach``: for leads up to ``robust_lead_s`` the band is tightened by r(tau) on both
-  edges, so the plan keeps the band for EVERY target position in the disc (if
-  |q - b| <= d_max - r and |q - b| >= d_min + r, then any b' with |b' - b| <= r gives
-  d_min <= |q - b'| <= d_max). The tightening is capped like the sigma margin (at 45 %
-  of the band's width), beyond the lead it falls back to the sigma margin.
-* ``trail``: for leads up to ``robust_lead_s`` the monitor is held inside a disc
-  behind the target (centre (d_min + d_max) / 2 behind it along its forecast heading,
-  radius 45 % of the band's width, so every point of it is inside the band). This is
-  where a fixed-wing monitor can recover from a sharp, unannounced turn or a
-  reversal: measured with the planner's offline scheme (perfect knowledge from the
-  turn on, docs/manoeuvres.md), starting 25-28 m behind survives a 135 degree turn in
-  an 8-30 m band and a reversal in a 10-40 m band, while starting beside or ahead of
-  the target does not.
+"""Where a manoeuvring target can be (its reachable set) and the robust distance bands
+built on it, ``reach`` and ``trail`` (docs/manoeuvres.md, *The reachable set and the
+robust bands*).
 """
 
 from __future__ import annotations

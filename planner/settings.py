@@ -1,22 +1,6 @@
-"""Settings dataclasses: every physical parameter and planner knob, one frozen
-dataclass per TOML section, with the paper's Tables I-II as defaults.
-
-Frame convention for the whole ``planner`` package: the paper's local frame,
-x east, y north, z up, metres, about a home origin.
-
-Each field is declared with ``planner.keys.key``: its default, one-line doc and range
-or choices, once; scenario files and the daemon's config both load these sections
-with ``from_mapping`` (``planner.keys.build``), and the key tables in docs/ are
-generated from the same declarations. Cross-key rules are in ``__post_init__``.
-
-Unit suffixes (one convention for every name in a file the project reads or writes:
-TOML scenarios, summary.json, trajectory.csv, bench JSON, the wire schemas): the unit
-is written as its SI symbol, so joules and watts are upper case (``capacity_J``,
-``irradiance_W_m2``, ``energy_used_J``) and metres, seconds, kilograms, degrees are
-lower case (``d_min_m``, ``slot_s``, ``mass_kg``, ``heading_deg``). Python attribute
-names stay lower case (PEP 8); ``file_key`` maps an attribute to its key in a file. A
-key written with the other case (``capacity_j``) is rejected with an error that names
-the right spelling.
+"""Settings dataclasses: every physical parameter and planner knob, one frozen dataclass
+per TOML section, each field declared once with ``planner.keys.key``, the paper's Tables
+I-II as defaults (unit suffixes: docs/formats.md; frame: docs/design.md).
 """
 
 from __future__ import annotations

@@ -1,10 +1,5 @@
-"""One slot's problem scored exactly: the objective of (19) and the hard constraints of
-(12) evaluated on a rolled-out plan with the exact power (planner/power.py) and the
-exact harvest (5), the elastic slacks taken at their smallest feasible values.
-
-This is the common yardstick of every planner (SCA iterates, warm starts, the NLP
-planner): a plan is compared with another on the same state, forecast and settings,
-whatever approximations produced it. No I/O.
+"""One slot's plan scored exactly: the objective of (19) and the hard constraints of (12)
+with the exact power and harvest, the common yardstick of every planner (docs/model.md).
 """
 
 from __future__ import annotations

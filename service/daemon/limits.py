@@ -1,25 +1,6 @@
 """The flight envelope in force: the tighter of the autopilot's parameters and the
-configured vehicle model, and the planner's airframe settings derived from it. Pure.
-
-Autopilot parameters read (names as the autopilots spell them):
-
-==================  ======================  =================
-limit               ArduPlane               PX4
-==================  ======================  =================
-airspeed min        AIRSPEED_MIN            FW_AIRSPD_MIN
-airspeed cruise     AIRSPEED_CRUISE         FW_AIRSPD_TRIM
-airspeed max        AIRSPEED_MAX            FW_AIRSPD_MAX
-bank limit          ROLL_LIMIT_DEG          FW_R_LIM
-pitch max / min     PTCH_LIM_MAX_DEG / MIN  FW_P_LIM_MAX / MIN
-loiter radius       WP_LOITER_RAD           NAV_LOITER_RAD
-==================  ======================  =================
-
-The planner's point mass flies ground speeds and has no wind, so the airspeed limits
-are applied to its speed bounds as they are (in wind the autopilot's own airspeed
-limits still hold the aircraft). A speed margin keeps the plan off the autopilot's
-limits (the autopilot refuses GUIDED_CHANGE_SPEED outside them), the bank limit
-bounds the planner's acceleration (a level turn at bank phi pulls g tan(phi)), and
-the pitch limits bound its climb and dive sines.
+configured vehicle model, and the planner's airframe settings derived from it. Pure
+(docs/daemon.md, *The envelope in force*).
 """
 
 from __future__ import annotations

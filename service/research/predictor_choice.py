@@ -1,14 +1,7 @@
-"""The daemon's predictor candidates flown planner-only with the daemon's kind of track.
+"""The daemon's predictor candidates flown planner-only with the daemon's kind of track
+(docs/manoeuvres.md, *The daemon's predictor*).
 
     python -m service.research.predictor_choice [--seeds N] [--slots K] [--json FILE]
-
-Each scenario (demo, demo-sinusoid, manoeuvre-corners) is flown by the planner-only
-closed loop (exact model, true target, no deadline, so that the figures do not depend
-on the machine's load) with its forecast replaced by each daemon predictor (cv-kalman,
-imm) fed as the daemon is: one fix per slot with the scenario's position noise
-(``measurement_sigma_m``, 0.5 m in all three) and the exact velocity stated at 1 m/s
-(the simulator's track). The in-band share of each mission: the evidence beside the
-daemon flights for ``[predictor] kind``.
 """
 
 from __future__ import annotations
