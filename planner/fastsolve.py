@@ -31,10 +31,9 @@ _STATUS = {
 }
 
 
-# A reused Clarabel 0.11 solver counts time left over from earlier data updates into its
-# MaxTime check (https://github.com/oxfordcontrol/Clarabel.rs/issues/233), which starves a
-# long flight (docs/reliability.md): so its limit is widened by the leftover and it is
-# rebuilt once the leftover passes this.
+# A reused Clarabel 0.11 solver counts leftover time from earlier updates into its MaxTime
+# check (https://github.com/oxfordcontrol/Clarabel.rs/issues/233; docs/reliability.md), so
+# its limit is widened by that leftover and the solver is rebuilt once it passes this.
 PHANTOM_REBUILD_S = 0.010
 
 
