@@ -1,30 +1,6 @@
-"""The stand-in target UAV: its motion, published as tracks over Zenoh.
-
-Motion comes from ``planner.targets.TargetTrajectory`` (local frame x east, y north,
-z up, metres about home) and is converted to geodetic about ``home = (lat_deg,
-lon_deg, alt_m AMSL)`` with ``wire.geodesy.to_geodetic``. pymap3d works with heights on the
-WGS-84 ellipsoid; we pass the home AMSL altitude as h0 and read the result as AMSL,
-which is exact up to the geoid's slope over the flight area (centimetres).
-
-Each tick publishes ``wire.tracks.encode_track(...)`` on
-``shadowwing/tracks/<target_id>``:
-
-* ``stamp_s`` = (Unix time at ``start()`` minus mission time at ``start()``) + mission
-  time of the fix. With the default real-time clock this is ``time.time()`` at
-  publish; with a sped-up mission clock the stamps advance at the mission rate, so
-  their age stays consistent with a daemon that shares that clock.
-* rate and noise come from the scenario's ``target.track_source`` (``TrackSource``,
-  docs/simulator.md): ``cooperative`` is a 10 Hz link, truth + N(0, sigma^2) on east
-  and north (``cooperative_sigma_m``, default exact), true velocity; ``remote-id`` is
-  the 1 Hz Remote ID Location message: noise of its accuracy categories on position,
-  altitude and velocity, then rounded as the message encodes them (altitude 0.5 m,
-  speed 0.25 m/s, direction 1 deg, vertical speed 0.5 m/s, time 0.1 s).
-  ``pos_sigma_m`` is the horizontal 1-sigma per axis.
-* with probability ``dropout_prob`` a tick publishes nothing.
-
-Noise and dropouts come from one generator seeded with ``seed``: the same ticks give
-the same sequence. This module and the daemon's Zenoh adapter are the only importers
-of zenoh. Run ``python -m sim_bridge.target --help`` for the stand-alone publisher.
+"""The stand-in target UAV: flies ``planner.targets.TargetTrajectory`` and publishes it as
+tracks over Zenoh at the rate, noise and rounding of its ``target.track_source``
+(docs/simulator.md, *The target*). ``python -m sim_bridge.target --help`` runs it alone.
 """
 
 from __future__ import annotations
