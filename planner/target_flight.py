@@ -1,10 +1,6 @@
-"""Target kinds that fly like aircraft: a fixed-wing patrol and loiter, a multirotor.
-
-Each builder turns a ``TargetSpec`` into a motion whose ``position_m(t)`` and
-``velocity_m_s(t)`` are exact between the integration steps (no interpolation), so
-both are continuous and the fixed-wing kinds' lateral acceleration never exceeds
-g tan(bank_max). Frame: x east, y north, z up; headings clockwise from north.
-Pure computation, deterministic (no randomness at all).
+"""Target kinds that fly like aircraft: a fixed-wing patrol and loiter, a multirotor;
+positions and velocities exact and continuous, the fixed wing's lateral acceleration
+within g tan(bank_max) (docs/simulator.md, *Kinds that fly like aircraft*). Pure.
 """
 
 from __future__ import annotations

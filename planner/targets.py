@@ -1,11 +1,6 @@
-"""Target motion models: linear (Section V), sinusoidal and random (Figs. 20-21),
-scripted waypoints, and aircraft-like kinds (a fixed-wing patrol and loiter, a
-multirotor that stops and goes: planner/target_flight.py). Pure computation,
-deterministic for a seed. The ``track_*`` keys say how the simulator's target
-reports itself (sim_bridge/target.py); the planner never reads them.
-
-Headings are compass headings: degrees clockwise from north, so 90 = east (+x).
-The paper's b_x = 9 t, b_y = 0 is ``linear`` with speed 9 m/s, heading 90.
+"""Target motion models (the truth a mission is scored on and the simulator flies):
+linear, sinusoid, random, waypoints and the aircraft-like kinds of target_flight.py.
+Pure, deterministic for a seed; headings clockwise from north (90 = east = +x).
 """
 
 from __future__ import annotations
