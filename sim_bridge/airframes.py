@@ -36,6 +36,10 @@ class Airframe:
     air_density_kg_m3: float = 1.225
     rolling_resistance: float = 0.04  # ground roll: decel = this * g
     liftoff_speed_m_s: float | None = None  # None: 1.3 * stall speed
+    # Drag coefficient ceiling on the wing area: no body's exceeds a flat plate's broadside
+    # to the flow (about 1.28, Hoerner, Fluid-Dynamic Drag); it bounds the c2 n^2 / V^2
+    # term where a polar fitted for cruise is extrapolated to a stalled, slow wing.
+    cd_max: float = 1.28
     source: str = ""
 
     def __post_init__(self) -> None:
@@ -43,7 +47,7 @@ class Airframe:
                     "thrust_max_n", "battery_capacity_j", "gravity_m_s2", "load_factor_max",
                     "bank_max_deg", "roll_tau_s", "roll_rate_max_deg_s", "path_tau_s",
                     "path_rate_max_deg_s", "path_angle_max_deg", "thrust_tau_s",
-                    "wing_area_m2", "lift_slope_per_rad", "air_density_kg_m3"):
+                    "wing_area_m2", "lift_slope_per_rad", "air_density_kg_m3", "cd_max"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"airframe {self.name!r}: {key} must be > 0, got {value!r}")
@@ -51,11 +55,27 @@ class Airframe:
             raise ValueError(f"airframe {self.name!r}: stall_speed_m_s must be below v_max_m_s")
         if not (self.bank_max_deg < 89.0 and self.path_angle_max_deg < 89.0):
             raise ValueError(f"airframe {self.name!r}: angle limits must be below 89 deg")
+        # the stall speed, mass and wing must agree on a wing that exists (flapped
+        # wings reach a C_L,max of about 2.5)
+        if self.cl_max > 2.5:
+            raise ValueError(f"airframe {self.name!r}: stall speed, mass and wing area imply "
+                             f"C_L,max {self.cl_max:.1f} (> 2.5); enlarge wing_area_m2")
 
     # Names shared with planner.settings.FixedWingSettings (read by the autopilot).
     @property
     def v_min_m_s(self) -> float:
         return self.stall_speed_m_s
+
+    @property
+    def cl_max(self) -> float:
+        """The maximum lift coefficient the 1 g stall speed implies on this wing."""
+        return 2.0 * self.mass_kg * self.gravity_m_s2 / (
+            self.air_density_kg_m3 * self.wing_area_m2 * self.stall_speed_m_s ** 2)
+
+    def lift_limit(self, airspeed_m_s: float) -> float:
+        """The largest load factor the wing gives at ``airspeed_m_s``: C_L,max q S / (m g)
+        (= (V / V_stall)^2), capped by the structure."""
+        return min(self.load_factor_max, (airspeed_m_s / self.stall_speed_m_s) ** 2)
 
     @property
     def liftoff_m_s(self) -> float:
@@ -64,7 +84,9 @@ class Airframe:
     def drag_n(self, airspeed_m_s: float, load_factor: float) -> float:
         """D = c1 V^2 + c2 n^2 / V^2, N."""
         v = max(airspeed_m_s, 1e-3)
-        return self.c1_kg_m * v * v + self.c2_kg_m3_s4 * load_factor * load_factor / (v * v)
+        polar = self.c1_kg_m * v * v + self.c2_kg_m3_s4 * load_factor * load_factor / (v * v)
+        return min(polar, 0.5 * self.air_density_kg_m3 * v * v * self.wing_area_m2
+                   * self.cd_max)
 
     def level_power_w(self, airspeed_m_s: float) -> float:
         """Thrust power of straight and level flight, c1 V^3 + c2 / V, W."""
@@ -98,9 +120,13 @@ def _paper() -> Airframe:
         battery_capacity_j=22.2 * 5.0 * 3600.0, gravity_m_s2=fw.gravity_m_s2,
         bank_max_deg=fw.bank_max_deg, roll_tau_s=0.7, roll_rate_max_deg_s=90.0,
         path_tau_s=1.0, path_rate_max_deg_s=20.0,
-        path_angle_max_deg=math.degrees(math.asin(fw.sin_climb_max)), wing_area_m2=0.5,
+        path_angle_max_deg=math.degrees(math.asin(fw.sin_climb_max)),
+        # the wing that stalls at Table I's v_min with a C_L,max of 1.5 (2.67 m^2; a
+        # 0.5 m^2 wing would need C_L,max 8); C_L0 puts alpha near 0 at 15 m/s
+        wing_area_m2=2.0 * fw.mass_kg * fw.gravity_m_s2 / (1.225 * 1.5 * fw.v_min_m_s ** 2),
+        lift_zero_alpha=0.1,
         source="paper Table I via planner.settings.FixedWingSettings; thrust, attitude "
-               "dynamics and 6S 5000 mAh battery assumed")
+               "dynamics, C_L,max 1.5 and 6S 5000 mAh battery assumed")
 
 
 AIRFRAMES: dict[str, Airframe] = {a.name: a for a in (_small_uav(), _paper())}

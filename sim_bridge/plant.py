@@ -219,8 +219,7 @@ class FixedWingPlant:
         v = max(v, _MIN_AIRSPEED)
         cos_g, cos_p = math.cos(gamma), math.cos(phi)
         n_req = (cos_g + v * gamma_dot_dem / g) / max(cos_p, 1e-3)
-        n_lim = min(af.load_factor_max, (v / af.stall_speed_m_s) ** 2)
-        n = _clip(n_req, 0.0, n_lim)
+        n = _clip(n_req, 0.0, af.lift_limit(v))
         gamma_dot = g * (n * cos_p - cos_g) / v
         psi_dot = g * n * math.sin(phi) / (v * max(cos_g, 1e-3))
         drag = af.drag_n(v, n)
@@ -281,7 +280,9 @@ class FixedWingPlant:
             self._u += dt * v_h * math.sin(gam_h)
             z_mid = 0.5 * (z0 + self._u)
             self._v = _clip(v0 + dt * vd, _MIN_AIRSPEED, af.v_max_m_s)
-            lim = math.radians(min(af.path_angle_max_deg + 10.0, 85.0))
+            # the lift-limited path angle is left to the physics (a stalled wing drops
+            # the nose past the commanded dive limit); 85 deg only guards psi_dot
+            lim = math.radians(85.0)
             self._gamma = _clip(gam0 + dt * gd, -lim, lim)
             self._psi = (psi0 + dt * pd) % (2 * math.pi)
             self._phi = phi1
