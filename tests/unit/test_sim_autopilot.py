@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from sim_bridge import autopilot as apm
+from sim_bridge.airframes import AIRFRAMES, airframe
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant import FixedWingPlant, PlantSettings
 
@@ -472,3 +473,42 @@ def test_arduplane_guided_waypoint_only_in_guided():
     tail = rig.run(30.0)
     assert np.all(np.abs(_dist(tail, 600.0, 0.0) - rig.ap.p("WP_LOITER_RAD")) < 8.0)
     assert tail[-1].up_m == pytest.approx(120.0, abs=3.0)
+
+
+def _longest_run_s(flags, dt: float) -> float:
+    best = run = 0
+    for f in flags:
+        run = run + 1 if f else 0
+        best = max(best, run)
+    return best * dt
+
+
+@pytest.mark.parametrize("name", sorted(AIRFRAMES))
+def test_climb_demand_far_above_at_the_minimum_speed_never_stalls_into_the_ground(name):
+    # GUIDED asked to climb 400 m at AIRSPEED_MIN: underspeed protection and a wing whose
+    # lift is C_L,max-bound keep the aircraft out of a steady stalled descent.
+    settings = PlantSettings(airframe=airframe(name), pitot_model="sitl", home_alt_m=584.0)
+    stall = settings.airframe.stall_speed_m_s
+    ap = Autopilot("ardupilot", settings.airframe, settings.battery, dict(BIG_BATTERY))
+    ap.home_alt_amsl_m = settings.home_alt_m
+    plant = FixedWingPlant(settings, (0.0, 0.0, 100.0), (20.0, 0.0, 0.0), on_ground=False)
+    plant.set_battery_capacity_j(ap.battery.capacity_j)
+    ap.armed = True
+    ap.custom_mode = ap.modes["GUIDED"]
+    t, states = 0.0, []
+    for step in range(int(90.0 / DT)):
+        if step == 2:
+            speed = ap.params["AIRSPEED_MIN"].value
+            assert ap.command(t, apm.CMD_GUIDED_CHANGE_SPEED, (0, speed, 0, 0)) \
+                == apm.ACCEPTED
+            assert ap.command(t, apm.CMD_GUIDED_CHANGE_ALTITUDE, (0, 0, 0, 0),
+                              (math.nan, math.nan, 500.0), apm.FRAME_GLOBAL_REL) \
+                == apm.ACCEPTED
+        states.append(plant.step(ap.tick(t, plant.state), DT))
+        t += DT
+    assert all(s.battery_j > 0 for s in states)
+    assert not any(s.on_ground for s in states)
+    assert min(s.up_m for s in states) > 50.0
+    below = [s.airspeed_m_s < stall for s in states]
+    assert _longest_run_s(below, DT) <= 3.0
+    assert states[-1].up_m > 100.0  # it climbed, and is not stuck sinking
