@@ -40,6 +40,9 @@ class Airframe:
     # to the flow (about 1.28, Hoerner, Fluid-Dynamic Drag); it bounds the c2 n^2 / V^2
     # term where a polar fitted for cruise is extrapolated to a stalled, slow wing.
     cd_max: float = 1.28
+    # Past the critical angle of attack the lift breaks to this fraction of C_L,max (a
+    # typical post-stall drop): a wing asked for more than C_L,max gives less, not all.
+    post_stall_lift: float = 0.7
     source: str = ""
 
     def __post_init__(self) -> None:
@@ -47,7 +50,8 @@ class Airframe:
                     "thrust_max_n", "battery_capacity_j", "gravity_m_s2", "load_factor_max",
                     "bank_max_deg", "roll_tau_s", "roll_rate_max_deg_s", "path_tau_s",
                     "path_rate_max_deg_s", "path_angle_max_deg", "thrust_tau_s",
-                    "wing_area_m2", "lift_slope_per_rad", "air_density_kg_m3", "cd_max"):
+                    "wing_area_m2", "lift_slope_per_rad", "air_density_kg_m3", "cd_max",
+                    "post_stall_lift"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"airframe {self.name!r}: {key} must be > 0, got {value!r}")
@@ -57,6 +61,8 @@ class Airframe:
             raise ValueError(f"airframe {self.name!r}: angle limits must be below 89 deg")
         # the stall speed, mass and wing must agree on a wing that exists (flapped
         # wings reach a C_L,max of about 2.5)
+        if self.post_stall_lift > 1.0:
+            raise ValueError(f"airframe {self.name!r}: post_stall_lift must be <= 1")
         if self.cl_max > 2.5:
             raise ValueError(f"airframe {self.name!r}: stall speed, mass and wing area imply "
                              f"C_L,max {self.cl_max:.1f} (> 2.5); enlarge wing_area_m2")

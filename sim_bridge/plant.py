@@ -14,9 +14,6 @@ from planner.settings import BatterySettings, SolarSettings
 from sim_bridge.airframes import DEFAULT_AIRFRAME, Airframe, airframe
 
 _MIN_AIRSPEED = 1.0  # numerical floor of the airborne airspeed, m/s
-# Past the critical angle of attack the lift breaks to this fraction of C_L,max (a
-# typical post-stall drop), so a wing asked for more than C_L,max gives less, not all.
-_POST_STALL_LIFT = 0.7
 
 
 @dataclass(frozen=True)
@@ -224,7 +221,7 @@ class FixedWingPlant:
         n_req = (cos_g + v * gamma_dot_dem / g) / max(cos_p, 1e-3)
         n_lim = af.lift_limit(v)
         if n_req > n_lim and n_lim < af.load_factor_max:  # stalled: the lift breaks
-            n_lim *= _POST_STALL_LIFT
+            n_lim *= af.post_stall_lift
         n = _clip(n_req, 0.0, n_lim)
         gamma_dot = g * (n * cos_p - cos_g) / v
         psi_dot = g * n * math.sin(phi) / (v * max(cos_g, 1e-3))

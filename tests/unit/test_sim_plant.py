@@ -88,8 +88,10 @@ def test_stall_caps_the_load_factor_and_the_turn():
     speed = 11.0  # slow: (V / V_stall)^2 ~ 2.0 < 1 / cos(70 deg) = 2.9
     plant = _airborne(settings, speed)
     states = [plant.step(PlantCommand(math.radians(70), 0.0, 0.0), 0.02) for _ in range(100)]
+    # past C_L,max the wing stalls: its lift breaks to post_stall_lift of the cap
     capped = [s for s in states
-              if s.load_factor == pytest.approx((s.airspeed_m_s / af.stall_speed_m_s) ** 2)]
+              if s.load_factor == pytest.approx(af.post_stall_lift
+                                                * (s.airspeed_m_s / af.stall_speed_m_s) ** 2)]
     for s in states:
         assert s.load_factor <= (s.airspeed_m_s / af.stall_speed_m_s) ** 2 + 1e-9
     assert len(capped) > 10  # the stall limit did bind...
@@ -262,3 +264,23 @@ def test_harvest_is_taken_at_the_altitude_above_sea_level() -> None:
         expected = float(solar_power_amsl_w(state.up_m + home_alt, settings.solar))
         assert state.harvest_w == pytest.approx(expected, rel=1e-6)
     assert harvests[584.0] > harvests[0.0] + 1.0  # thinner air above a high home
+
+
+@pytest.mark.parametrize("name", sorted(AIRFRAMES))
+def test_a_climb_demand_beyond_the_thrust_never_settles_below_the_stall(name):
+    # Full thrust and a 30 deg climb demand from just above the stall: the wing's lift is
+    # C_L,max-bound, so too slow for the demand it stalls, drops and gains speed; it
+    # neither stays below the stall speed nor sinks away while the motor runs.
+    settings = PlantSettings(airframe=airframe(name))
+    af = settings.airframe
+    plant = _airborne(settings, speed=af.stall_speed_m_s, up_m=200.0)
+    states = [plant.step(PlantCommand(0.0, math.radians(30.0), af.thrust_max_n), 0.05)
+              for _ in range(1200)]
+    run = longest = 0
+    for s in states:
+        run = run + 1 if s.airspeed_m_s < af.stall_speed_m_s else 0
+        longest = max(longest, run)
+    assert longest * 0.05 <= 3.0
+    assert min(s.up_m for s in states) > 190.0
+    assert states[-1].up_m > 200.0
+    assert all(s.battery_j > 0 for s in states)
