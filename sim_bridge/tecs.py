@@ -103,6 +103,19 @@ class Tecs:
     def ready(self) -> bool:
         return self._ready
 
+    @property
+    def underspeed(self) -> bool:
+        return self._ready and self._underspeed
+
+    @property
+    def bad_descent(self) -> bool:
+        return self._ready and self._bad_descent
+
+    @property
+    def speed_demand_tas_m_s(self) -> float:
+        """The rate-limited true-airspeed demand TECS flies now."""
+        return self._tas_dem_adj if self._ready else math.nan
+
     def _start(self, x: TecsInput, pitch_rad: float, p: TecsParams) -> None:
         self._tas = max(x.eas_m_s * x.eas2tas, 3.0)
         self._integ_dtas = 0.0
@@ -126,6 +139,8 @@ class Tecs:
         self._seb_clip = 0
         self._underspeed = False
         self._underspeed_t = 0.0
+        self._bad_descent = False
+        self._ste_err = 0.0
         self._t = 0.0
         self._ready = True
 
@@ -177,7 +192,7 @@ class Tecs:
         self._tas_max = max(self._tas_max, tas_min)
         # speed demand, rate-limited by the energy the aircraft can gain or shed
         tas_dem = x.eas_dem_m_s * e2t
-        if self._underspeed:
+        if self._underspeed or self._bad_descent:
             tas_dem = tas_min
         tas_dem = _clip(tas_dem, tas_min, self._tas_max)
         tas_cruise = p.airspeed_cruise_m_s * e2t
@@ -253,6 +268,12 @@ class Tecs:
                              ste_dot_max)
         if x.takeoff:  # AP_TECS: full throttle through the climb-out
             thr = p.throttle_max
+        # AP_TECS.cpp _detect_bad_descent: an unreachable speed demand (energy short by
+        # more than 200 J/kg and falling at >= 90 % throttle) drops it to TAS_min
+        ste_dot = spe_dot + ske_dot
+        self._bad_descent = not self._underspeed and (
+            (self._ste_err > 200.0 and ste_dot < 0.0 and thr >= 0.9 * p.throttle_max)
+            or (self._bad_descent and self._ste_err > 0.0))
         self.pitch_dem_rad, self.throttle_dem = pitch, thr
         return pitch, thr
 
@@ -301,6 +322,7 @@ class Tecs:
         spe_err_min = min(ske_est - 0.5 * self._tas_max * self._tas_max, 0.0)
         spe_dot_dem = (spe_dem - spe_est) / tc
         ste_err = _clip(spe_dem - spe_est, spe_err_min, spe_err_max) + ske_dem - ske_est
+        self._ste_err = ste_err
         ste_dot_dem = _clip(spe_dot_dem + ske_dot_dem, ste_dot_min, ste_dot_max)
         ste_dot_err = ste_dot_dem - spe_dot - ske_dot
         k = min(2.0 * dt, 1.0)  # the 0.5 s filter on the energy-rate error

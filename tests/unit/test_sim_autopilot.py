@@ -11,6 +11,7 @@ from sim_bridge import autopilot as apm
 from sim_bridge.airframes import AIRFRAMES, airframe
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant import FixedWingPlant, PlantSettings
+from sim_bridge.tecs import Tecs, TecsInput
 
 DT = 0.05
 BIG_BATTERY = {"SIM_BATT_CAP_J": 1e7}
@@ -512,3 +513,28 @@ def test_climb_demand_far_above_at_the_minimum_speed_never_stalls_into_the_groun
     below = [s.airspeed_m_s < stall for s in states]
     assert _longest_run_s(below, DT) <= 3.0
     assert states[-1].up_m > 100.0  # it climbed, and is not stuck sinking
+
+
+@pytest.mark.parametrize("climb_m_s", [-1.0, 1.0])
+def test_tecs_bad_descent_drops_an_unreachable_speed_demand_to_the_minimum(climb_m_s):
+    # AP_TECS _detect_bad_descent: at >= 90 % throttle, 200 J/kg short of the demand and
+    # losing energy, the speed demand is taken down toward TAS_min (rate-limited);
+    # gaining energy, it stays.
+    tecs = Tecs()
+    x = TecsInput(height_m=100.0, climb_rate_m_s=climb_m_s, eas_m_s=15.0, eas2tas=1.0,
+                  vel_dot_m_s2=0.0, roll_rad=0.0, load_factor=1.0, hgt_dem_m=100.0,
+                  eas_dem_m_s=30.0)
+    tecs.trim(x, 0.0, 1.0)
+    flags, demands = [], []
+    for _ in range(100):  # 10 s at 10 Hz
+        tecs.update(x, 0.1, 0.0)
+        flags.append(tecs.bad_descent)
+        demands.append(tecs.speed_demand_tas_m_s)
+    assert not tecs.underspeed
+    if climb_m_s < 0:
+        assert any(flags)
+        assert demands[-1] < max(demands) - 3.0
+    else:
+        assert not any(flags)
+        assert max(demands) - demands[-1] < 1.0
+        assert demands[-1] > 25.0
