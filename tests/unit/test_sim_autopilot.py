@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from sim_bridge import autopilot as apm
+from sim_bridge.airframes import AIRFRAMES, airframe
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant import FixedWingPlant, PlantSettings
+from sim_bridge.tecs import Tecs, TecsInput
 
 DT = 0.05
 BIG_BATTERY = {"SIM_BATT_CAP_J": 1e7}
@@ -472,3 +474,67 @@ def test_arduplane_guided_waypoint_only_in_guided():
     tail = rig.run(30.0)
     assert np.all(np.abs(_dist(tail, 600.0, 0.0) - rig.ap.p("WP_LOITER_RAD")) < 8.0)
     assert tail[-1].up_m == pytest.approx(120.0, abs=3.0)
+
+
+def _longest_run_s(flags, dt: float) -> float:
+    best = run = 0
+    for f in flags:
+        run = run + 1 if f else 0
+        best = max(best, run)
+    return best * dt
+
+
+@pytest.mark.parametrize("name", sorted(AIRFRAMES))
+def test_climb_demand_far_above_at_the_minimum_speed_never_stalls_into_the_ground(name):
+    # GUIDED asked to climb 400 m at AIRSPEED_MIN: underspeed protection and a wing whose
+    # lift is C_L,max-bound keep the aircraft out of a steady stalled descent.
+    settings = PlantSettings(airframe=airframe(name), pitot_model="sitl", home_alt_m=584.0)
+    stall = settings.airframe.stall_speed_m_s
+    ap = Autopilot("ardupilot", settings.airframe, settings.battery, dict(BIG_BATTERY))
+    ap.home_alt_amsl_m = settings.home_alt_m
+    plant = FixedWingPlant(settings, (0.0, 0.0, 100.0), (20.0, 0.0, 0.0), on_ground=False)
+    plant.set_battery_capacity_j(ap.battery.capacity_j)
+    ap.armed = True
+    ap.custom_mode = ap.modes["GUIDED"]
+    t, states = 0.0, []
+    for step in range(int(90.0 / DT)):
+        if step == 2:
+            speed = ap.params["AIRSPEED_MIN"].value
+            assert ap.command(t, apm.CMD_GUIDED_CHANGE_SPEED, (0, speed, 0, 0)) \
+                == apm.ACCEPTED
+            assert ap.command(t, apm.CMD_GUIDED_CHANGE_ALTITUDE, (0, 0, 0, 0),
+                              (math.nan, math.nan, 500.0), apm.FRAME_GLOBAL_REL) \
+                == apm.ACCEPTED
+        states.append(plant.step(ap.tick(t, plant.state), DT))
+        t += DT
+    assert all(s.battery_j > 0 for s in states)
+    assert not any(s.on_ground for s in states)
+    assert min(s.up_m for s in states) > 50.0
+    below = [s.airspeed_m_s < stall for s in states]
+    assert _longest_run_s(below, DT) <= 3.0
+    assert states[-1].up_m > 100.0  # it climbed, and is not stuck sinking
+
+
+@pytest.mark.parametrize("climb_m_s", [-1.0, 1.0])
+def test_tecs_bad_descent_drops_an_unreachable_speed_demand_to_the_minimum(climb_m_s):
+    # AP_TECS _detect_bad_descent: at >= 90 % throttle, 200 J/kg short of the demand and
+    # losing energy, the speed demand is taken down toward TAS_min (rate-limited);
+    # gaining energy, it stays.
+    tecs = Tecs()
+    x = TecsInput(height_m=100.0, climb_rate_m_s=climb_m_s, eas_m_s=15.0, eas2tas=1.0,
+                  vel_dot_m_s2=0.0, roll_rad=0.0, load_factor=1.0, hgt_dem_m=100.0,
+                  eas_dem_m_s=30.0)
+    tecs.trim(x, 0.0, 1.0)
+    flags, demands = [], []
+    for _ in range(100):  # 10 s at 10 Hz
+        tecs.update(x, 0.1, 0.0)
+        flags.append(tecs.bad_descent)
+        demands.append(tecs.speed_demand_tas_m_s)
+    assert not tecs.underspeed
+    if climb_m_s < 0:
+        assert any(flags)
+        assert demands[-1] < max(demands) - 3.0
+    else:
+        assert not any(flags)
+        assert max(demands) - demands[-1] < 1.0
+        assert demands[-1] > 25.0
