@@ -230,8 +230,8 @@ class TrackConfig(_Checked):
 @dataclass(frozen=True)
 class PredictorConfig(_Checked):
     SECTION: ClassVar[str] = "predictor"
-    kind: str = key("imm", "target forecaster: imm (interacting multiple models: constant "
-                     "velocity and coordinated turn) or cv-kalman (constant velocity)",
+    kind: str = key("cv-kalman", "target forecaster: cv-kalman (constant velocity) or imm "
+                     "(interacting multiple models: constant velocity and coordinated turn)",
                      choices=("cv-kalman", "imm"))
     measurement_sigma_m: float = key(1.0, "standard deviation of a track position, m, per "
                                       "axis (the filter's R)", gt=0, le=1000)
