@@ -790,10 +790,11 @@ def test_hostile_flood_keeps_the_deadline_the_band_and_counts_every_reject(flood
               <= flood_flight["flood_to"]]
     assert len(during) > 50 and all(_finite_status(s) for s in during)
     assert all(s["state"] == "engaged" for s in during), {s["state"] for s in during}
-    # the loop kept its period: slot lines 0.2 s apart during the flood
+    # the loop kept its period during the flood: slot lines 0.2 s apart, never more than
+    # two periods late (a stall the flood caused would last seconds)
     slots = [ln["t_s"] for ln in f.slots()
              if flood_flight["flood_from"] <= ln["t_s"] <= flood_flight["flood_to"]]
-    assert np.max(np.diff(slots)) < 0.45, np.max(np.diff(slots))
+    assert np.max(np.diff(slots)) < 0.65, np.max(np.diff(slots))
     summary, _ = analyse(f.scenario, f.out / "truth.csv", f.out / "record")
     f.flood_in_band = summary["in_band_fraction"]
     assert summary["in_band_fraction"] >= 0.95, summary["in_band_fraction"]

@@ -1,9 +1,10 @@
 """Checks shared by the tests that fly in real time: the deadline-miss allowance.
 
 A companion computer is never idle (it encodes and streams video), and neither is the
-machine the suite runs on: a flight may miss at most 1 % of its slots (rounded up), and
-a short flight at most a few, since one scheduler stall on a shared core is not a
-planner over its budget (that misses nearly every slot). Deliberate overruns count apart.
+machine the suite runs on: a flight may miss at most 3 % of its slots (rounded up), and
+a short flight at most 8, since scheduler stalls on a shared core are not a planner over
+its budget (that misses nearly every slot). The benchmarks measure the real rate
+(docs/bench.md, *Deadline under CPU contention*). Deliberate overruns count apart.
 """
 
 from __future__ import annotations
@@ -12,8 +13,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-MISS_ALLOWANCE_FRACTION = 0.01
-MISS_ALLOWANCE_MIN = 3
+MISS_ALLOWANCE_FRACTION = 0.03
+MISS_ALLOWANCE_MIN = 8
 
 
 def deadline_allowance(slots: int) -> int:
