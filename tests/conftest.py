@@ -7,7 +7,7 @@
 Each test is marked with its kind (``-m unit``, ``-m "not flights"``). The default suite
 runs on two pytest-xdist workers (``-n 2 --dist loadgroup``, pyproject.toml); loopback
 and flight tests are one xdist group, so they run one at a time beside the unit tests,
-which run at nice 10 so that the real-time flights beside them get the CPU first, as the
+which run at nice 19 so that the real-time flights beside them get the CPU first, as the
 daemon's unit gives it the CPU before a companion computer's other work.
 """
 
@@ -20,6 +20,7 @@ import pytest
 
 KINDS = ("unit", "loopback", "flights")
 REAL_TIME_KINDS = ("loopback", "flights")
+UNIT_NICE = 19  # the weakest share: the real-time flights beside them miss fewer slots
 
 
 def pytest_collection_modifyitems(config, items):
@@ -38,9 +39,9 @@ def _unit_tests_yield_the_cpu(request):
         yield
         return
     before = os.getpriority(os.PRIO_PROCESS, 0)
-    os.setpriority(os.PRIO_PROCESS, 0, max(before, 10))  # raising niceness is always allowed
+    os.setpriority(os.PRIO_PROCESS, 0, max(before, UNIT_NICE))  # raising niceness is always allowed
     yield
-    try:  # back for a flight this worker may run next; a non-root worker stays at 10
+    try:  # back for a flight this worker may run next; a non-root worker stays at 19
         os.setpriority(os.PRIO_PROCESS, 0, before)
     except PermissionError:
         pass

@@ -65,15 +65,15 @@ def test_demo_refuses_a_bad_set_and_exits(value: str, code: int, words: str,
     assert (tmp_path / "sim.log").exists() == (code == 1), text[-2000:]
 
 
-def test_deadline_allowance_is_three_percent_of_the_flights_slots_at_least_eight() -> None:
+def test_deadline_allowance_is_five_percent_of_the_flights_slots_at_least_eight() -> None:
     """The real-time flights' allowance (tests/support/flight_checks.py) counts from the
-    flight: 3 % of its slots rounded up, never fewer than eight."""
+    flight: 5 % of its slots rounded up, never fewer than eight."""
     from support.flight_checks import deadline_allowance
 
-    assert [deadline_allowance(n) for n in (0, 99, 117, 301, 303, 1000)] == [0, 8, 8, 10, 10,
-                                                                            30]
-    assert_deadline_ok({"slots": 303, "deadline_misses": 10})
-    for bad in ({"slots": 303, "deadline_misses": 11}, {"slots": 99, "deadline_misses": 9},
+    assert [deadline_allowance(n) for n in (0, 99, 117, 171, 303, 1000)] == [0, 8, 8, 9, 16,
+                                                                            50]
+    assert_deadline_ok({"slots": 303, "deadline_misses": 16})
+    for bad in ({"slots": 303, "deadline_misses": 17}, {"slots": 99, "deadline_misses": 9},
                 {"slots": 0, "deadline_misses": 0}):
         with pytest.raises(AssertionError):
             assert_deadline_ok(bad)

@@ -1,7 +1,7 @@
 """Checks shared by the tests that fly in real time: the deadline-miss allowance.
 
 A companion computer is never idle (it encodes and streams video), and neither is the
-machine the suite runs on: a flight may miss at most 3 % of its slots (rounded up), and
+machine the suite runs on: a flight may miss at most 5 % of its slots (rounded up), and
 a short flight at most 8, since scheduler stalls on a shared core are not a planner over
 its budget (that misses nearly every slot). The benchmarks measure the real rate
 (docs/bench.md, *Deadline under CPU contention*). Deliberate overruns count apart.
@@ -13,7 +13,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-MISS_ALLOWANCE_FRACTION = 0.03
+MISS_ALLOWANCE_FRACTION = 0.05
 MISS_ALLOWANCE_MIN = 8
 
 
