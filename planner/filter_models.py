@@ -41,6 +41,8 @@ class FilterTuning:
     # The forecast's spread under an unknown turn (planner/forecast_spread.py): 1-sigma of
     # the turn rate about the filter's estimate, rad/s; it widens spread_m, not sigma_m
     forecast_turn_rate_sigma_rad_s: float = 0.15
+    forecast_spread: bool = True  # compute spread_m and covariance_m2 (False: a caller
+    # that never reads them, such as the daemon's loop, skips their cost each slot)
     # IMM
     mode_switch_prob: float = 0.05  # per update, probability of changing model
     # Screening

@@ -221,6 +221,9 @@ class KalmanPredictor:
             if out is None:
                 raise PredictorError("forecast is not finite even after a reset")
         position, sigma, cov = out
+        if not self.tuning.forecast_spread:
+            return TargetForecast(t_s=times, position_m=position,
+                                  sigma_m=np.maximum.accumulate(sigma))
         x, _ = self._combined()
         turn_mean, turn_cov = turn_spread(x[POS, 0], x[VEL, 0], float(x[OMEGA, 0]),
                                           self.tuning.forecast_turn_rate_sigma_rad_s,

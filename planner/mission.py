@@ -215,7 +215,8 @@ def closed_loop(scenario: Scenario, planner: MpcPlanner, slots: int, seed: int |
     forecaster = TargetForecaster(scenario.forecast, trajectory,
                                   scenario.seed if seed is None else seed,
                                   FilterTuning(max_outliers=scenario.forecast.max_outliers,
-                                               confirm_outliers=scenario.forecast.confirm_outliers))
+                                               confirm_outliers=scenario.forecast.confirm_outliers,
+                                               forecast_spread=False))
     start = scenario.start
     q = np.array([start.x_m, start.y_m, start.z_m], dtype=float)
     v = np.array([start.vx_m_s, start.vy_m_s, start.vz_m_s], dtype=float)

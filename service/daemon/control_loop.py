@@ -75,7 +75,7 @@ class ControlLoop(AutopilotSetup, PlanCycle, CommandStream):
         self.predictor = make_predictor(cfg.predictor.kind, FilterTuning(
             max_age_s=max(cfg.tracks.max_age_s, 0.1) + 1.0,
             max_outliers=cfg.predictor.max_outliers,
-            confirm_outliers=cfg.predictor.confirm_outliers))
+            confirm_outliers=cfg.predictor.confirm_outliers, forecast_spread=False))
         self.stats = LoopStats()
         # TEST ONLY: the worker behind the [planner_faults] schedule when one is configured
         self.worker = with_faults(worker, cfg.planner_faults, lambda: self.stats.engaged_s,
