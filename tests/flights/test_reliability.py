@@ -32,7 +32,7 @@ from support.flight import (  # noqa: E402
     Flight,
     TrackBus,
 )
-from support.flight_checks import assert_deadline_ok
+from support.flight_checks import assert_deadline_ok, assert_slot_gaps_ok
 from support.loopback import child_env, wait_until
 
 from service.daemon.record import read_record
@@ -745,7 +745,7 @@ def test_track_load_10x_and_other_targets_keep_the_deadline_and_are_not_used(flo
     assert_deadline_ok(f.footer(), misses=b["deadline_misses"] - a["deadline_misses"])
     assert_deadline_ok(f.footer())
     slots = [ln for ln in f.slots() if t0 <= ln["t_s"] <= t1]
-    assert np.max(np.diff([ln["t_s"] for ln in slots])) < 0.45
+    assert_slot_gaps_ok([ln["t_s"] for ln in slots])
     assert all(_finite_status(s) for s in during)
     assert all(s["state"] == "engaged" for s in during), {s["state"] for s in during}
     # the fixes the loop used were target-1's (the others are 300 m or more away), and
@@ -790,11 +790,9 @@ def test_hostile_flood_keeps_the_deadline_the_band_and_counts_every_reject(flood
               <= flood_flight["flood_to"]]
     assert len(during) > 50 and all(_finite_status(s) for s in during)
     assert all(s["state"] == "engaged" for s in during), {s["state"] for s in during}
-    # the loop kept its period during the flood: slot lines 0.2 s apart, never more than
-    # two periods late (a stall the flood caused would last seconds)
-    slots = [ln["t_s"] for ln in f.slots()
-             if flood_flight["flood_from"] <= ln["t_s"] <= flood_flight["flood_to"]]
-    assert np.max(np.diff(slots)) < 0.65, np.max(np.diff(slots))
+    # the loop kept its period during the flood (a stall the flood caused lasts seconds)
+    assert_slot_gaps_ok([ln["t_s"] for ln in f.slots()
+                         if flood_flight["flood_from"] <= ln["t_s"] <= flood_flight["flood_to"]])
     summary, _ = analyse(f.scenario, f.out / "truth.csv", f.out / "record")
     f.flood_in_band = summary["in_band_fraction"]
     assert summary["in_band_fraction"] >= 0.95, summary["in_band_fraction"]

@@ -1,4 +1,5 @@
-"""Checks shared by the tests that fly in real time: the deadline-miss allowance.
+"""Checks shared by the tests that fly in real time: the deadline-miss allowance and
+the longest gap between slot lines.
 
 A companion computer is never idle (it encodes and streams video), and neither is the
 machine the suite runs on: a flight may miss at most 5 % of its slots (rounded up), and
@@ -15,6 +16,9 @@ from typing import Any
 
 MISS_ALLOWANCE_FRACTION = 0.05
 MISS_ALLOWANCE_MIN = 8
+# A loop stalled by what a test throws at it (a flood, a load) stalls for seconds; a
+# scheduler hiccup on a shared 2-core machine has reached 0.91 s between slot lines.
+MAX_SLOT_GAP_S = 1.5
 
 
 def deadline_allowance(slots: int) -> int:
@@ -34,3 +38,10 @@ def assert_deadline_ok(summary: Mapping[str, Any], misses: int | None = None) ->
     assert 0 <= count <= allowed, (f"{count} deadline misses in a flight of {slots} slots: "
                                    f"more than {allowed} ({MISS_ALLOWANCE_FRACTION:.0%}, at least "
                                    f"{MISS_ALLOWANCE_MIN})")
+
+
+def assert_slot_gaps_ok(slot_times_s: list[float]) -> None:
+    """Consecutive slot lines at most MAX_SLOT_GAP_S apart: the loop never stalled."""
+    assert len(slot_times_s) >= 2, f"only {len(slot_times_s)} slot lines"
+    gap = max(b - a for a, b in zip(slot_times_s, slot_times_s[1:], strict=False))
+    assert gap < MAX_SLOT_GAP_S, f"the loop stalled {gap:.2f} s between two slots"

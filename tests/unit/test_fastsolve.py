@@ -187,7 +187,8 @@ def test_reused_solver_time_limit_does_not_erode_over_a_long_flight(scenario, in
     solve_time and MaxTime check (planner/fastsolve.py). The direct path measures that
     overhead after every solve, widens the next time limit by it, and rebuilds the
     solver once it passes the threshold (lowered here so a short run reaches it): over
-    many solves with a time limit no solve is cut short and the overhead stays bounded."""
+    many solves with a time limit no solve is cut before its wall time reaches the limit
+    (a busy machine may still stretch one past it) and the overhead stays bounded."""
     import planner.fastsolve as fastsolve
 
     monkeypatch.setattr(fastsolve, "PHANTOM_REBUILD_S", 2e-3)
@@ -195,14 +196,19 @@ def test_reused_solver_time_limit_does_not_erode_over_a_long_flight(scenario, in
     assert sub.solve(instances[0]).ok
     direct = sub._direct
     first_phantom = direct.phantom_s
-    walls, phantoms, cut = [], [], 0
+    limit_s = 0.25
+    walls, phantoms, cut_walls = [], [], []
     for k in range(400):
         t = time.perf_counter()
-        out = sub.solve(instances[k % len(instances)], time_limit_s=0.25)
+        out = sub.solve(instances[k % len(instances)], time_limit_s=limit_s)
         walls.append(time.perf_counter() - t)
         phantoms.append(direct.phantom_s)
-        cut += out.status is SolveStatus.TIME_LIMIT
-    assert cut == 0
+        if out.status is SolveStatus.TIME_LIMIT:
+            cut_walls.append(walls[-1])
+    # an eroded limit cuts a solve early by the overhead; the overhead may grow by up to
+    # the rebuild threshold between the measurement and the next solve
+    early = [w for w in cut_walls if w < limit_s - fastsolve.PHANTOM_REBUILD_S]
+    assert early == [], f"solves cut before their time limit: {early}"
     assert all(np.isfinite(phantoms)) and min(phantoms) >= 0.0
     # rebuilt exactly when the overhead left by the previous solve passed 2 ms (with
     # Clarabel 0.11.1 it is a few ms on this problem and grows with the updates)

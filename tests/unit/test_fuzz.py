@@ -32,9 +32,8 @@ from wire.tracks import MAX_PAYLOAD_BYTES, TrackError, decode_track, encode_trac
 
 NOW = 1_800_000_000.0
 # a hang check, not a speed target: no input may stall the decoder or the loader (a
-# quadratic parse, a decompression bomb). A decode takes about 2 ms; the bound is far
-# above it because the machines are shared (one input of a full run, 2026-12-17, took
-# 0.21 s while the suite's flights ran beside it).
+# quadratic parse, a decompression bomb). It counts this process's CPU time, which the
+# suite's flights on the other core do not inflate; a decode takes about 2 ms.
 PER_INPUT_S = 1.0
 FUZZ = settings(max_examples=400, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -59,9 +58,9 @@ def _gate() -> TrackGate:
 
 def _admit_checked(gate: TrackGate, payload: bytes) -> None:
     before = gate.received
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     track, verdict = gate.admit(payload, NOW)
-    took = time.perf_counter() - t0
+    took = time.process_time() - t0
     assert took < PER_INPUT_S, (took, payload[:80])
     assert gate.received == before + 1  # every sample counted, once
     if verdict.accepted:
@@ -132,10 +131,10 @@ def test_decoder_time_is_bounded_at_the_size_limit():
                     b"[" * (MAX_PAYLOAD_BYTES // 2) + b"]" * (MAX_PAYLOAD_BYTES // 2),
                     b'{"target_id":"' + b"\\u0000" * 600 + b'"}',
                     b"1" * MAX_PAYLOAD_BYTES):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         with pytest.raises(TrackError):
             decode_track(payload)
-        worst = max(worst, time.perf_counter() - t0)
+        worst = max(worst, time.process_time() - t0)
     assert worst < PER_INPUT_S, worst
 
 
@@ -152,7 +151,7 @@ config_docs = st.dictionaries(section_names, st.one_of(
 @FUZZ
 @given(config_docs)
 def test_config_mappings_load_or_name_the_key(doc):
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     try:
         cfg = config_from_mapping(doc, "fuzz.toml")
     except ConfigError as exc:
@@ -162,7 +161,7 @@ def test_config_mappings_load_or_name_the_key(doc):
     else:
         assert isinstance(cfg, DaemonConfig)
         json.dumps(config_to_dict(cfg), allow_nan=False)  # loaded = finite, JSON-able
-    assert time.perf_counter() - t0 < PER_INPUT_S * 4
+    assert time.process_time() - t0 < PER_INPUT_S * 4
 
 
 @FUZZ

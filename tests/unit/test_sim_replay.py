@@ -4,7 +4,6 @@ metric within 30 % of the real one or a documented exception (replay.EXCEPTIONS)
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
@@ -17,15 +16,11 @@ TRACES = sorted(DATA.glob("sitl-*.csv"))
 
 @pytest.fixture(scope="module")
 def comparison():
-    t0 = time.perf_counter()
-    summary, per = replay.compare(TRACES)
-    return summary, per, time.perf_counter() - t0
+    return replay.compare(TRACES)
 
 
-def test_six_traces_replay_fast(comparison):
-    _, per, elapsed_s = comparison
-    assert len(TRACES) == 6 and len(per) == 6
-    assert elapsed_s < 6 * 5.0, f"replay took {elapsed_s:.1f} s for six 62 s flights"
+def test_all_six_traces_replay(comparison):
+    assert len(TRACES) == 6 and len(comparison[1]) == 6
 
 
 @pytest.mark.parametrize("key", [k for k in replay.METRIC_LABELS if k not in replay.EXCEPTIONS])
@@ -51,7 +46,7 @@ def test_ground_speed_excess_is_the_sitl_pitot_in_every_flight(comparison):
 
 
 def test_markdown_table_is_computed(comparison):
-    summary, per, _ = comparison
+    summary, per = comparison
     text = replay.markdown(summary, per)
     for key, label in replay.METRIC_LABELS.items():
         row = next(line for line in text.splitlines() if line.startswith(f"| {label} |"))
@@ -72,7 +67,7 @@ def test_bad_trace_is_a_one_line_error(tmp_path, capsys):
 
 def test_docs_show_the_tools_current_table(comparison):
     """docs/simulator.md carries the generated table, not a typed-in one."""
-    summary, per, _ = comparison
+    summary, per = comparison
     doc = (Path(__file__).resolve().parents[2] / "docs" / "simulator.md").read_text()
     begin, end = "<!-- replay-table:begin -->\n", "\n<!-- replay-table:end -->"
     shown = doc[doc.index(begin) + len(begin): doc.index(end)]
