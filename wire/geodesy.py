@@ -8,6 +8,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import pymap3d
 
 
@@ -76,11 +77,22 @@ def to_geodetic(home: Home, east_m: float, north_m: float,
                 up_m: float) -> tuple[float, float, float]:
     """(east_m, north_m, up_m) about ``home`` -> (lat_deg, lon_deg, alt_m AMSL), the exact
     inverse of ``to_local``: the foot's tangent-plane height is found by iteration."""
-    u = -(east_m * east_m + north_m * north_m) / (2.0 * EARTH_RADIUS_M)
+    lat, lon, alt = to_geodetic_array(home, np.array([[east_m, north_m, up_m]], dtype=float))[0]
+    return float(lat), float(lon), float(alt)
+
+
+def to_geodetic_array(home: Home, enu_m: np.ndarray) -> np.ndarray:
+    """``to_geodetic`` of every row of an (N, 3) east, north, up array at once: (N, 3)
+    lat_deg, lon_deg, alt_m AMSL (a plan's path costs four vectorised calls, not 4 N)."""
+    enu = np.asarray(enu_m, dtype=float).reshape(-1, 3)
+    east, north = enu[:, 0], enu[:, 1]
+    u = -(east * east + north * north) / (2.0 * EARTH_RADIUS_M)
     for _ in range(4):  # d alt / d u is 1 to within 1e-5 near home: converges in two
-        lat, lon, foot_alt = pymap3d.enu2geodetic(east_m, north_m, u, *home.as_tuple())
-        u += home.alt_m - float(foot_alt)
-    return float(lat), float(lon), float(home.alt_m + up_m)
+        lat, lon, foot_alt = pymap3d.enu2geodetic(east, north, u, *home.as_tuple())
+        u = u + (home.alt_m - np.asarray(foot_alt, dtype=float))
+    return np.column_stack([np.asarray(lat, dtype=float).reshape(-1),
+                            np.asarray(lon, dtype=float).reshape(-1),
+                            home.alt_m + enu[:, 2]])
 
 
 def ned_to_enu(north: float, east: float, down: float) -> tuple[float, float, float]:

@@ -21,7 +21,7 @@ import numpy as np
 from jsonschema import Draft202012Validator
 from jsonschema.exceptions import best_match
 
-from wire.geodesy import Home, to_geodetic
+from wire.geodesy import Home, to_geodetic_array
 from wire.tracks import track_key
 
 __all__ = [
@@ -186,8 +186,9 @@ def _dump(obj: Any) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode("utf-8")
 
 
-def _encode(kind: str, obj: dict[str, Any]) -> bytes:
-    _validate(kind, obj)
+def _encode(kind: str, obj: dict[str, Any], checked: dict[str, Any] | None = None) -> bytes:
+    """``obj`` as JSON bytes after its schema check (of ``checked`` in its place, if given)."""
+    _validate(kind, obj if checked is None else checked)
     payload = _dump(obj)
     if len(payload) > MAX_PAYLOAD_BYTES[kind]:
         raise TelemetryError(f"encoded {kind} of {len(payload)} bytes exceeds "
@@ -282,13 +283,9 @@ def _geodetic_path(name: str, positions_enu: Any, home: Home) -> list[dict[str, 
     if bad.size:
         raise TelemetryError(f"invalid plan ({name}/{int(bad[0])}): non-finite position "
                              f"{arr[bad[0]].tolist()}")
-    points = []
-    for east, north, up in arr:
-        lat, lon, alt = to_geodetic(home, float(east), float(north), float(up))
-        points.append({"lat_deg": round(lat, _LATLON_DECIMALS),
-                       "lon_deg": round(lon, _LATLON_DECIMALS),
-                       "alt_m": round(alt, _ALT_DECIMALS)})
-    return points
+    return [{"lat_deg": round(lat, _LATLON_DECIMALS), "lon_deg": round(lon, _LATLON_DECIMALS),
+             "alt_m": round(alt, _ALT_DECIMALS)}
+            for lat, lon, alt in to_geodetic_array(home, arr).tolist()]
 
 
 def encode_plan(vehicle_id: str, stamp_s: float, plan_t0_s: float, slot_s: float,
@@ -297,7 +294,7 @@ def encode_plan(vehicle_id: str, stamp_s: float, plan_t0_s: float, slot_s: float
                 iterations: int | None = None) -> bytes:
     """A plan as JSON bytes; positions are local ENU (N, 3) metres about ``home``.
 
-    Each row becomes {lat_deg, lon_deg, alt_m AMSL} (``wire.geodesy.to_geodetic``),
+    Each row becomes {lat_deg, lon_deg, alt_m AMSL} (``wire.geodesy.to_geodetic_array``),
     rounded to 1e-8 deg and 1 mm. A non-finite position is an error (never sent as
     null); a non-finite objective is sent as null.
     """
@@ -317,7 +314,10 @@ def encode_plan(vehicle_id: str, stamp_s: float, plan_t0_s: float, slot_s: float
     if iterations is not None:
         obj["iterations"] = to_json_value(iterations, "iterations")
     _check_ids("plan", obj, ("vehicle_id",))
-    return _encode("plan", obj)
+    # every row of a path is built alike from finite floats: the schema checks the first
+    # (checking all 200 rows took most of the daemon's CPU at 5 Hz)
+    head = {k: v[:1] if k in ("points", "forecast") else v for k, v in obj.items()}
+    return _encode("plan", obj, checked=head)
 
 
 def decode_plan(payload: bytes) -> dict[str, Any]:

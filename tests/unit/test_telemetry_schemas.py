@@ -13,7 +13,7 @@ import pytest
 from jsonschema import Draft202012Validator
 
 from wire import telemetry as tm
-from wire.geodesy import Home, to_local
+from wire.geodesy import Home, to_geodetic, to_geodetic_array, to_local
 from wire.telemetry import TelemetryError
 
 HOME = Home(47.397742, 8.545594, 488.0)
@@ -222,6 +222,17 @@ def test_plan_geodetic_round_trip():
                            HOME.as_tuple(), forecast_enu=forecast, objective_j=1234.5,
                            iterations=4)
     assert again == payload
+
+
+def test_geodetic_array_rows_are_the_scalar_conversion_and_invert_to_local():
+    rng = np.random.default_rng(3)
+    enu = np.column_stack([rng.uniform(-20e3, 20e3, 50), rng.uniform(-20e3, 20e3, 50),
+                           rng.uniform(-50.0, 3000.0, 50)])
+    geo = to_geodetic_array(HOME, enu)
+    assert geo.shape == (50, 3)
+    for row, g in zip(enu, geo, strict=True):
+        assert tuple(g) == to_geodetic(HOME, *row)
+        np.testing.assert_allclose(to_local(HOME, *g), row, atol=1e-6)
 
 
 def test_plan_errors_and_nan():
