@@ -60,7 +60,7 @@ def _signing_key(path: str) -> bytes | None:
 
 def summary(loop: ControlLoop, zen: ZenohIO, mav: MavlinkIO) -> dict[str, Any]:
     st = loop.stats
-    lat = st.latency_ms
+    lat, cpu = st.latency_ms, st.plan_cpu_ms
     return {
         "slots": st.slots, "deadline_misses": st.deadline_misses,
         "setpoints_sent": st.setpoints_sent, "commands_refused": st.commands_refused,
@@ -71,6 +71,8 @@ def summary(loop: ControlLoop, zen: ZenohIO, mav: MavlinkIO) -> dict[str, Any]:
                         for t, a, b, w in loop.machine.transitions],
         "plan_latency_ms": {"median": lat.quantile(0.5), "p95": lat.quantile(0.95),
                             "max": lat.max_ms if lat.n else None},
+        "plan_cpu_ms": {"median": cpu.quantile(0.5), "p95": cpu.quantile(0.95),
+                        "max": cpu.max_ms if cpu.n else None},
         "tracks_received": zen.tracks_received, "tracks_rejected": zen.tracks_rejected(),
         "limits": limits_summary(loop.envelope) if loop.envelope is not None else None,
         "flavor": loop.flavor, "strategy": loop.adapter.name if loop.adapter else None,

@@ -64,3 +64,4 @@ class LoopStats:
     engaged_s: float = 0.0
     last_latency_ms: float = math.nan
     latency_ms: LatencyHistogram = field(default_factory=LatencyHistogram)
+    plan_cpu_ms: LatencyHistogram = field(default_factory=LatencyHistogram)

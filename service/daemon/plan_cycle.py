@@ -130,6 +130,7 @@ class PlanCycle:
         latency_ms = (now - self._submitted_s) * 1e3
         self.stats.last_latency_ms = reply.compute_s * 1e3
         self.stats.latency_ms.add(reply.compute_s * 1e3)
+        self.stats.plan_cpu_ms.add(reply.compute_cpu_s * 1e3)
         res = reply.result
         if res is None:
             log.warning("plan failed: %s", reply.error)

@@ -6,6 +6,7 @@ the envelope changes. Why a process, spawn and its nice: docs/daemon.md, docs/de
 from __future__ import annotations
 
 import asyncio
+import math
 import multiprocessing as mp
 import os
 import threading
@@ -48,6 +49,9 @@ class PlanReply:
     result: PlanResult | None
     error: str
     compute_s: float  # wall time inside the worker
+    # the solving thread's CPU time: wall well above it means the machine kept the
+    # worker off its core (contention), not that the plan was costly
+    compute_cpu_s: float = math.nan
 
 
 def worker_nice(loop_nice: int) -> int:
@@ -103,7 +107,7 @@ def _configure(settings: PlannerSettings, vehicle: VehicleModel) -> float:
 
 
 def _solve(req: PlanRequest) -> PlanReply:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     if _PLANNER is None:
         return PlanReply(req.seq, req.t0_s, None, "planner not configured", 0.0)
     try:
@@ -114,8 +118,9 @@ def _solve(req: PlanRequest) -> PlanReply:
                                cold_budget_s=req.cold_budget_s)
     except Exception as exc:  # noqa: BLE001 - a failed solve is a status, not a crash
         return PlanReply(req.seq, req.t0_s, None, f"{type(exc).__name__}: {exc}",
-                         time.perf_counter() - t0)
-    return PlanReply(req.seq, req.t0_s, result, "", time.perf_counter() - t0)
+                         time.perf_counter() - t0, time.thread_time() - c0)
+    return PlanReply(req.seq, req.t0_s, result, "", time.perf_counter() - t0,
+                     time.thread_time() - c0)
 
 
 class PlannerWorker:

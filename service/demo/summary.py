@@ -126,7 +126,8 @@ def analyse(scenario: Scenario, truth_path: Path, record_dir: Path) -> tuple[dic
     out["setpoint_checks"] = setpoint_checks(lines, daemon.get("limits"))
     for key in ("slots", "setpoints_sent", "tracks_received", "tracks_rejected",
                 "deadline_misses", "engaged_s", "states", "flavor", "strategy",
-                "plan_latency_ms", "solve_status", "transitions", "plans", "plan_failures"):
+                "plan_latency_ms", "plan_cpu_ms", "solve_status", "transitions", "plans",
+                "plan_failures"):
         out[key] = daemon.get(key)
     out["record_lines"] = len(lines)
     out["record_header"] = bool(header)
@@ -139,11 +140,13 @@ def bench_figures(summary: dict[str, Any]) -> dict[str, Any]:
     slots = summary.get("slots") or 0
     misses = summary.get("deadline_misses")
     lat = summary.get("plan_latency_ms") or {}
+    cpu = summary.get("plan_cpu_ms") or {}
     return {"deadline_misses": misses, "slots": slots,
             "miss_percent": (100.0 * misses / slots) if slots and misses is not None
             else None,
             "plan_latency_ms": {"p50": lat.get("median"), "p95": lat.get("p95"),
                                 "max": lat.get("max")},
+            "plan_cpu_ms": {"p50": cpu.get("median"), "p95": cpu.get("p95")},
             "in_band_fraction": summary.get("in_band_fraction")}
 
 

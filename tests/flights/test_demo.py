@@ -39,6 +39,10 @@ def test_demo_tails_in_band(flavor: str, tmp_path: Path) -> None:
     assert checks["commands"] > 100 and checks["nonfinite"] == 0, context
     assert checks["out_of_envelope"] == 0, context
     assert_deadline_ok(summary)
+    # the plans' CPU time is counted over the same plans as their wall time, and a
+    # thread's CPU time never exceeds its wall time (0.5 ms: the histograms' bin)
+    cpu, wall = summary["plan_cpu_ms"], summary["plan_latency_ms"]
+    assert 0.0 < cpu["median"] <= wall["median"] + 0.5 and cpu["max"] <= wall["max"], context
     assert summary["tracks_received"] > 10 * DURATION_S * 0.9, context
     assert sum(summary["tracks_rejected"].values()) == 0, context
     assert summary["daemon_exit"] == 0 and summary["daemon_stop_s"] < 2.0, context
