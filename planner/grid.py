@@ -110,6 +110,38 @@ class Grid:
         return np.vstack([p, pos_m[-1]]), np.vstack([v, vel_m_s[-1]])
 
 
+@dataclass(frozen=True)
+class StagePads:
+    """Margins at the stage points (stage k's end, k = 0..N-1) by which the linear bounds
+    there are tightened so that they also hold at every slot point inside the coarse
+    stages beside them (``stage_point_pads``)."""
+
+    altitude_m: np.ndarray  # floor and ceiling
+    speed_m_s: np.ndarray  # speed floor, on the tangent Gamma1
+    climb_m_s: np.ndarray  # climb limit
+    dive_m_s: np.ndarray  # dive limit
+
+
+def stage_point_pads(grid: Grid, airframe, a_max_m_s2: float, envelope=None) -> StagePads:
+    """Inside a stage of length h the acceleration a is constant (|a| <= ``a_max_m_s2``,
+    or the envelope's corner if smaller): the altitude is a parabola within |a| h^2 / 8
+    of its chord, the velocity a segment of length l = |a| h. Its speed stays above
+    v_min if both ends are above sqrt(v_min^2 + l^2 / 4), and v_z / |v| below a limit s
+    if both ends are s l^2 / (8 v_min) inside it (the norm's curvature is at most
+    1 / v_min). Fine stages (one slot) need no pad; the first stage is always fine."""
+    a = float(a_max_m_s2) if envelope is None else min(float(a_max_m_s2),
+                                                       envelope.magnitude_max)
+    h = np.where(grid.slots > 1, grid.duration_s, 0.0)
+    span = np.maximum(h, np.append(h[1:], 0.0))  # stage point k ends stage k, starts k + 1
+    ell = a * span
+    v_min = max(float(airframe.v_min_m_s), 1e-6)
+    curve = ell**2 / (8.0 * v_min)
+    return StagePads(altitude_m=a * span**2 / 8.0,
+                     speed_m_s=np.sqrt(v_min**2 + ell**2 / 4.0) - v_min,
+                     climb_m_s=airframe.sin_climb_max * curve,
+                     dive_m_s=airframe.sin_dive_max * curve)
+
+
 def shed_grids(horizon: int, slot_s: float, fine_slots: int, coarse_slots: int,
                uniform: bool, levels: int) -> list[Grid]:
     """The grid in force and ``levels`` coarser ones for load shedding: each level halves
@@ -176,7 +208,6 @@ def set_graded_linearisation(sub, lin) -> None:
     _put(sub.Nrm_i, n)
     _put(sub.nb_i, -minus_nb)
     _put(sub.dmin_i, dmin[inner])
-    _put(sub.Ui, norm_tangent(vf[1:][inner])[0])
     _put(sub.zmin, st.z_min_m + EDGE - q0[2])
     _put(sub.zmax, st.z_max_m - q0[2])
     _put(sub.sol_slope, lin.solar_slope_w_m)

@@ -14,7 +14,7 @@ import scipy.sparse as sp
 
 from planner.contingency import Branches
 from planner.envelope import envelope_of
-from planner.grid import Grid, set_graded_linearisation
+from planner.grid import Grid, set_graded_linearisation, stage_point_pads
 from planner.power import projection_lambda, rotary_power_w
 from planner.problem_power import (
     envelope_rows,
@@ -133,8 +133,14 @@ class SubProblem:
 
         # distance band (12f), (16c) with elastic slack, altitude (12f)
         cons += [cp.norm(Q - self.B, 2, axis=1) <= self.dmax + s_d,
-                 cp.sum(cp.multiply(self.Nrm, Q), axis=1) - self.nb >= self.dmin - s_d,
-                 Q[:, 2] >= self.zmin, Q[:, 2] <= self.zmax]
+                 cp.sum(cp.multiply(self.Nrm, Q), axis=1) - self.nb >= self.dmin - s_d]
+        self.pads = stage_point_pads(self.grid, af, a_max, self.envelope) \
+            if self.coarse else None
+        if self.pads is None:
+            cons += [Q[:, 2] >= self.zmin, Q[:, 2] <= self.zmax]
+        else:  # the floor and ceiling inside coarse stages, held by the stage points' pads
+            cons += [Q[:, 2] - self.pads.altitude_m >= self.zmin,
+                     Q[:, 2] + self.pads.altitude_m <= self.zmax]
         if self.coarse:
             self._interior_constraints(cons, af)
         self.branches = None  # robust_band = "contingency": planner/contingency.py
@@ -216,30 +222,23 @@ class SubProblem:
         tau = np.repeat(back[:, None], 3, axis=1)
         sv, sa = sel @ self.V, sel @ self.A
         self._qf = sel @ self.Q - cp.multiply(tau, sv) + cp.multiply(0.5 * tau**2, sa)
-        self._vf = sv - cp.multiply(tau, sa)
         self._dzf = dt * sv[:, 2] - cp.multiply(dt * (back + 0.5 * dt), sa[:, 2])
         # slot points strictly inside a stage (its end is a stage point of the program)
         self._inner = np.flatnonzero(j < gr.slots[k])
         self._inner_sel = sel[self._inner]
 
     def _interior_constraints(self, cons: list, af) -> None:
-        """The linear bounds at the slot points inside coarse stages: altitude, speed
-        floor, climb and dive (on the tangent Gamma1, a valid inner bound), and the band's
-        lower edge. The speed cap and the acceleration ball hold there by convexity; the
-        band's upper edge (a cone) is held at stage points only."""
+        """The band's lower edge (its tangent (15c)) at the slot points inside coarse
+        stages; the altitude, speed floor, climb and dive hold there by the stage
+        points' pads (``stage_point_pads``), the speed cap and the ball by convexity,
+        the band's upper edge (a cone) at the stage points only."""
         M = self._inner.size
         P = cp.Parameter
-        qi, vi = self._qf[self._inner], self._vf[self._inner]
-        self.Ui = P((M, 3), name="ui")
+        qi = self._qf[self._inner]
         self.Nrm_i = P((M, 3), name="n_i")
         self.nb_i = P(M, name="nb_i")
         self.dmin_i = P(M, name="dmin_i")
-        g1 = cp.sum(cp.multiply(self.Ui, vi), axis=1)
-        cons += [qi[:, 2] >= self.zmin, qi[:, 2] <= self.zmax,
-                 g1 >= af.v_min_m_s + EDGE,
-                 vi[:, 2] <= (af.sin_climb_max - 0.1 * EDGE) * g1,
-                 -vi[:, 2] <= (af.sin_dive_max - 0.1 * EDGE) * g1,
-                 cp.sum(cp.multiply(self.Nrm_i, qi), axis=1) - self.nb_i
+        cons += [cp.sum(cp.multiply(self.Nrm_i, qi), axis=1) - self.nb_i
                  >= self.dmin_i - self._inner_sel @ self.s_d]
 
     # ---- numbers --------------------------------------------------------------------

@@ -34,9 +34,12 @@ def fixed_wing_power(sub, cons: list) -> cp.Expression:
     zeta = cp.Variable(L, name="zeta")  # (14c) slack, slots 0..L-1
     gg = cp.Variable(L, name="gg")  # >= |u_k|^2 / zeta_k (induced-drag term)
     r = cp.Variable(L - 1, name="r")  # >= |v_k|, k = 1..L-1
-    cons += [gamma1 >= af.v_min_m_s + EDGE,  # (16a)
-             V[:, 2] <= (af.sin_climb_max - 0.1 * EDGE) * gamma1,  # (1f), (16a)
-             -V[:, 2] <= (af.sin_dive_max - 0.1 * EDGE) * gamma1,  # dive (model-notes 8)
+    pads = sub.pads  # a coarse grid's stage points hold the bounds inside its stages
+    pad_v, pad_c, pad_d = ((0.0, 0.0, 0.0) if pads is None else
+                           (pads.speed_m_s, pads.climb_m_s, pads.dive_m_s))
+    cons += [gamma1 - pad_v >= af.v_min_m_s + EDGE,  # (16a)
+             V[:, 2] + pad_c <= (af.sin_climb_max - 0.1 * EDGE) * gamma1,  # (1f), (16a)
+             -V[:, 2] + pad_d <= (af.sin_dive_max - 0.1 * EDGE) * gamma1,  # dive (model-notes 8)
              zeta[0] <= sub.s0, zeta >= af.v_min_m_s,  # (14e)
              cp.norm(Vs, 2, axis=1) <= r]
     if sub.coarse:

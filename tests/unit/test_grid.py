@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from planner.grid import Grid, graded_stage_slots, shed_grids
+from planner.grid import Grid, graded_stage_slots, shed_grids, stage_point_pads
 from planner.mission import run_mission
 from planner.mpc import MpcPlanner
 from planner.power import propulsion_power_w
@@ -112,6 +112,55 @@ def test_graded_plan_is_on_the_slots_and_keeps_the_exact_bounds_at_every_slot():
     exact_j = float(np.sum(propulsion_power_w(plan.velocity_m_s[:-1], plan.accel_m_s2, af))
                     * DT)
     assert result.energy_j == pytest.approx(exact_j, rel=0.03)
+
+
+def test_stage_point_pads_hold_the_bounds_inside_a_coarse_stage():
+    """Random coarse stages (constant |a| <= a_max over h): wherever both ends keep the
+    padded bounds, every slot point inside keeps the exact ones (altitude, speed floor,
+    climb, dive on |v|); without the pads some stage breaks each of them in between."""
+    af = load_scenario("demo").vehicle.airframe
+    grid = Grid(DT, np.array([1, 5, 5]))
+    pads = stage_point_pads(grid, af, af.a_max_m_s2)
+    assert pads.altitude_m[0] > 0 and pads.altitude_m[0] == pads.altitude_m[1]
+    assert np.all(Grid.uniform(4, DT).slots == 1)
+    rng = np.random.default_rng(7)
+    h = 5 * DT
+    tau = DT * np.arange(1, 5)  # the slot points inside the stage
+    broke_padded, broke_bare = set(), set()
+    for _ in range(4000):
+        a = rng.normal(size=3)
+        a *= af.a_max_m_s2 * rng.uniform(0.5, 1.0) / np.linalg.norm(a)
+        v0 = rng.normal(size=3) * rng.uniform(af.v_min_m_s, 3 * af.v_min_m_s)
+        z0 = rng.uniform(-0.3, 0.3)
+        v = v0 + np.outer(np.append(tau, h), a)
+        z = z0 + v0[2] * np.append(tau, h) + 0.5 * a[2] * np.append(tau, h) ** 2
+        sp = np.linalg.norm(np.vstack([v0, v]), axis=1)
+        vz = np.append(v0[2], v[:, 2])
+        ends = [0, -1]
+        for padded, broke in ((True, broke_padded), (False, broke_bare)):
+            pz, pv, pc, pd = ((pads.altitude_m[1], pads.speed_m_s[1], pads.climb_m_s[1],
+                               pads.dive_m_s[1]) if padded else (0.0, 0.0, 0.0, 0.0))
+            zz = np.append(z0, z)
+            if np.all(zz[ends] >= pz):
+                broke.update({"floor"} if np.any(zz[1:-1] < -1e-12) else set())
+            if np.all(sp[ends] >= af.v_min_m_s + pv):
+                broke.update({"speed"} if np.any(sp[1:-1] < af.v_min_m_s - 1e-12) else set())
+            if np.all(vz[ends] + pc <= af.sin_climb_max * sp[ends]):
+                inside = vz[1:-1] - af.sin_climb_max * sp[1:-1]
+                broke.update({"climb"} if np.any(inside > 1e-12) else set())
+            if np.all(-vz[ends] + pd <= af.sin_dive_max * sp[ends]):
+                inside = -vz[1:-1] - af.sin_dive_max * sp[1:-1]
+                broke.update({"dive"} if np.any(inside > 1e-12) else set())
+    assert broke_padded == set(), broke_padded
+    assert "floor" in broke_bare, broke_bare
+    # the speed pad is tight: a turn of the velocity by l = a_max h across the stage,
+    # ends at v_min + pad, passes exactly v_min at the stage's middle (bare: below it)
+    half = 0.5 * af.a_max_m_s2 * h
+    for end_speed, middle in ((af.v_min_m_s + pads.speed_m_s[1], af.v_min_m_s),
+                              (af.v_min_m_s, np.sqrt(af.v_min_m_s**2 - half**2))):
+        v0 = np.array([np.sqrt(end_speed**2 - half**2), -half, 0.0])
+        mid = v0 + 0.5 * h * np.array([0.0, 2 * half / h, 0.0])
+        assert np.linalg.norm(mid) == pytest.approx(middle, abs=1e-9)
 
 
 def test_graded_and_uniform_slot_plans_agree_on_the_first_slot():
