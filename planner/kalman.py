@@ -321,7 +321,6 @@ class KalmanPredictor:
         if len(models) == 1:
             return self._propagate_one(models[0], states[0], times)
         position = np.empty((steps, 3))
-        sigma = np.empty(steps)
         covariance = np.empty((steps, DIM_X, DIM_X))
         t_prev = self._last_t_s
         for k, t in enumerate(times):
@@ -336,11 +335,8 @@ class KalmanPredictor:
                 return None
             position[k] = mean[POS, 0]
             covariance[k] = cov
-            horiz = 0.5 * (cov[:2, :2] + cov[:2, :2].T)
-            sigma[k] = math.sqrt(max(float(np.linalg.eigvalsh(horiz)[-1]), 0.0))
-        if not np.all(np.isfinite(sigma)):
-            return None
-        return position, sigma, covariance
+        sigma = _horizontal_sigma(covariance)
+        return None if sigma is None else (position, sigma, covariance)
 
     def _propagate_one(self, model, state: tuple[np.ndarray, np.ndarray], times: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -359,14 +355,19 @@ class KalmanPredictor:
             covariance[k] = p
         if not (np.all(np.isfinite(position)) and np.all(np.isfinite(covariance))):
             return None
-        horiz = 0.5 * (covariance[:, :2, :2] + np.swapaxes(covariance[:, :2, :2], 1, 2))
-        sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(horiz)[:, -1], 0.0))
-        if not np.all(np.isfinite(sigma)):
-            return None
-        return position, sigma, covariance
+        sigma = _horizontal_sigma(covariance)
+        return None if sigma is None else (position, sigma, covariance)
 
     def _advance_weights(self, weights: np.ndarray) -> np.ndarray:
         return weights
+
+
+def _horizontal_sigma(covariance: np.ndarray) -> np.ndarray | None:
+    """The largest horizontal standard deviation of each (DIM_X, DIM_X) covariance of a
+    stack, from one stacked eigvalsh; None if any is not finite."""
+    horiz = 0.5 * (covariance[:, :2, :2] + np.swapaxes(covariance[:, :2, :2], 1, 2))
+    sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(horiz)[:, -1], 0.0))
+    return sigma if np.all(np.isfinite(sigma)) else None
 
 
 class CvKalmanPredictor(KalmanPredictor):

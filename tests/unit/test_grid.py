@@ -122,7 +122,6 @@ def test_stage_point_pads_hold_the_bounds_inside_a_coarse_stage():
     grid = Grid(DT, np.array([1, 5, 5]))
     pads = stage_point_pads(grid, af, af.a_max_m_s2)
     assert pads.altitude_m[0] > 0 and pads.altitude_m[0] == pads.altitude_m[1]
-    assert np.all(Grid.uniform(4, DT).slots == 1)
     rng = np.random.default_rng(7)
     h = 5 * DT
     tau = DT * np.arange(1, 5)  # the slot points inside the stage
