@@ -44,9 +44,6 @@ class Airframe:
     # typical post-stall drop): a wing asked for more than C_L,max gives less, not all.
     post_stall_lift: float = 0.7
     source: str = ""
-    # the operator's minimum airspeed for this airframe (AIRSPEED_MIN, FW_AIRSPD_MIN);
-    # None keeps the firmware's default (10 m/s in both)
-    airspeed_min_m_s: float | None = None
 
     def __post_init__(self) -> None:
         for key in ("mass_kg", "c1_kg_m", "c2_kg_m3_s4", "stall_speed_m_s", "v_max_m_s",
@@ -60,11 +57,6 @@ class Airframe:
                 raise ValueError(f"airframe {self.name!r}: {key} must be > 0, got {value!r}")
         if self.stall_speed_m_s >= self.v_max_m_s:
             raise ValueError(f"airframe {self.name!r}: stall_speed_m_s must be below v_max_m_s")
-        lo = self.airspeed_min_m_s
-        if lo is not None and not (math.isfinite(lo)
-                                   and self.stall_speed_m_s < lo < self.v_max_m_s):
-            raise ValueError(f"airframe {self.name!r}: airspeed_min_m_s must lie between the "
-                             f"stall speed and v_max_m_s, got {lo!r}")
         if not (self.bank_max_deg < 89.0 and self.path_angle_max_deg < 89.0):
             raise ValueError(f"airframe {self.name!r}: angle limits must be below 89 deg")
         # the stall speed, mass and wing must agree on a wing that exists (flapped
@@ -139,9 +131,6 @@ def _paper() -> Airframe:
         # 0.5 m^2 wing would need C_L,max 8); C_L0 puts alpha near 0 at 15 m/s
         wing_area_m2=2.0 * fw.mass_kg * fw.gravity_m_s2 / (1.225 * 1.5 * fw.v_min_m_s ** 2),
         lift_zero_alpha=0.1,
-        # Table I's induced drag puts its whole speed range on the back of the drag curve:
-        # a 30 deg bank at 10 m/s takes 27 N of the 40 N, at 12 m/s 19 N (docs/simulator.md)
-        airspeed_min_m_s=12.0,
         source="paper Table I via planner.settings.FixedWingSettings; thrust, attitude "
                "dynamics, C_L,max 1.5 and 6S 5000 mAh battery assumed")
 

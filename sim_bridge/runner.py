@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 
 from planner.scenarios import Scenario
 from planner.targets import TargetTrajectory
-from sim_bridge.airframes import AIRFRAMES, DEFAULT_AIRFRAME, Airframe, airframe
+from sim_bridge.airframes import AIRFRAMES, DEFAULT_AIRFRAME, airframe
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.faults import FaultInjector, FaultSchedule
 from sim_bridge.plant import FixedWingPlant, PlantSettings, PlantState
@@ -26,7 +26,6 @@ from wire.modes import Flavor
 
 log = logging.getLogger(__name__)
 TRUTH_PERIOD_S = 0.1
-AIRSPEED_MIN_PARAM = {"ardupilot": "AIRSPEED_MIN", "px4": "FW_AIRSPD_MIN"}
 TRUTH_HEADER = ("t_s,unix_s,x_m,y_m,z_m,air_vx_m_s,air_vy_m_s,air_vz_m_s,vx_m_s,vy_m_s,vz_m_s,"
                 "roll_rad,battery_j,power_w,harvest_w,target_x_m,target_y_m,target_z_m,mode")
 
@@ -76,15 +75,6 @@ class SimOptions:
                            f"got {self.airframe!r}")
 
 
-def autopilot_params(flavor: str, af: Airframe, overrides: dict[str, float]
-                     ) -> dict[str, float]:
-    """The autopilot's parameters at start: the airframe's minimum airspeed where the
-    preset has one, under the ``--param`` overrides."""
-    params = {} if af.airspeed_min_m_s is None else {
-        AIRSPEED_MIN_PARAM[flavor]: af.airspeed_min_m_s}
-    return {**params, **overrides}
-
-
 class SimHandle:
     """A running (or runnable) simulator. Thread-safe read accessors; ``stop()`` is
     idempotent."""
@@ -114,8 +104,7 @@ class SimHandle:
             self.plant = FixedWingPlant(settings, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                                         on_ground=True, heading_deg=heading)
         self.autopilot = Autopilot(options.flavor, settings.airframe, settings.battery,
-                                   autopilot_params(options.flavor, settings.airframe,
-                                                    options.params))
+                                   dict(options.params))
         self.autopilot.home_alt_amsl_m = options.home.alt_m
         if self.autopilot.battery.capacity_j != settings.battery.capacity_j:
             self.plant.set_battery_capacity_j(self.autopilot.battery.capacity_j)

@@ -12,7 +12,6 @@ from sim_bridge.airframes import AIRFRAMES, airframe
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant import FixedWingPlant, PlantSettings
 from sim_bridge.tecs import Tecs, TecsInput
-from wire import mavlink_ids as ids
 
 DT = 0.05
 BIG_BATTERY = {"SIM_BATT_CAP_J": 1e7}
@@ -539,46 +538,3 @@ def test_tecs_bad_descent_drops_an_unreachable_speed_demand_to_the_minimum(climb
         assert not any(flags)
         assert max(demands) - demands[-1] < 1.0
         assert demands[-1] > 25.0
-
-
-def _weave_lowest_airspeed(airspeed_min: float) -> float:
-    """The paper airframe in ArduPlane GUIDED at ``airspeed_min`` (AIRSPEED_MIN and the
-    speed demand), banking 30 deg one way and the other every 5 s by SET_ATTITUDE_TARGET
-    for 40 s: the lowest airspeed after the first 5 s."""
-    ps = PlantSettings(airframe=airframe("paper"), home_alt_m=584.0)
-    plant = FixedWingPlant(ps, (0.0, 0.0, 100.0), (14.0, 0.0, 0.0))
-    ap = Autopilot("ardupilot", ps.airframe, ps.battery,
-                   {"AIRSPEED_CRUISE": 14.0, "AIRSPEED_MIN": airspeed_min})
-    ap.home_alt_amsl_m, ap.armed = 584.0, True
-    ap.custom_mode = ap.modes["GUIDED"]
-    t, dt, lowest = 0.0, 0.05, math.inf
-    command = ap.tick(t, plant.state)
-    ap.command(t, ids.MAV_CMD_GUIDED_CHANGE_SPEED, (0.0, airspeed_min, 0.0, 0.0))
-    roll_only = (ids.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-                 | ids.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-                 | ids.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
-                 | ids.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE)
-    for k in range(int(40.0 / dt)):
-        if k % 4 == 0:
-            side = 1.0 if math.sin(2 * math.pi * t / 10.0) >= 0 else -1.0
-            ap.on_attitude_target(t, roll_only, side * math.radians(30.0), 0.0, 0.0)
-        plant.step(command, dt)
-        t += dt
-        command = ap.tick(t, plant.state)
-        if t > 5.0:
-            lowest = min(lowest, plant.state.airspeed_m_s)
-    return lowest
-
-
-def test_the_paper_airframe_needs_its_own_minimum_airspeed_to_weave():
-    """On the back of its drag curve the paper airframe weaving at the firmware's default
-    AIRSPEED_MIN (10 m/s) falls to near its stall speed; at its preset's 12 m/s it holds
-    the speed, and the simulator starts the autopilot with that unless a --param says."""
-    from sim_bridge.runner import autopilot_params
-
-    assert _weave_lowest_airspeed(10.0) < 0.6 * 10.0
-    assert _weave_lowest_airspeed(12.0) >= 0.95 * 12.0
-    paper, small = airframe("paper"), airframe("small-uav")
-    assert autopilot_params("ardupilot", paper, {}) == {"AIRSPEED_MIN": 12.0}
-    assert autopilot_params("px4", paper, {"FW_AIRSPD_MIN": 11.0}) == {"FW_AIRSPD_MIN": 11.0}
-    assert autopilot_params("ardupilot", small, {"X": 1.0}) == {"X": 1.0}
