@@ -13,7 +13,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import zenoh
@@ -83,9 +83,7 @@ class TargetPublisher:
                  open_session: Callable[[zenoh.Config], zenoh.Session] | None = None) -> None:
         source = track_source(trajectory.spec)
         if noise_sigma_m is not None:
-            source = TrackSource(source.name, source.rate_hz, float(noise_sigma_m),
-                                 source.alt_sigma_m, source.vel_sigma_m_s,
-                                 source.vz_sigma_m_s, source.remote_id_rounding)
+            source = replace(source, pos_sigma_m=float(noise_sigma_m))
         rate_hz = source.rate_hz if rate_hz is None else rate_hz
         noise_sigma_m = source.pos_sigma_m
         if not rate_hz > 0:
@@ -105,7 +103,6 @@ class TargetPublisher:
         self.key = track_key(target_id)
         self.seed = int(seed)
         self.source = source
-        self.noise_sigma_m = float(noise_sigma_m)
         self.dropout_prob = float(dropout_prob)
         self._open = open_session or zenoh.open  # a test passes a recording stand-in
         self._rng = np.random.default_rng(self.seed)
@@ -132,8 +129,8 @@ class TargetPublisher:
         vel = np.asarray(self.trajectory.velocity_m_s(t_s), dtype=float)
         east, north, up = float(pos[0]), float(pos[1]), float(pos[2])
         src = self.source
-        if noise and self.noise_sigma_m > 0:
-            de, dn = self._rng.normal(0.0, self.noise_sigma_m, size=2)
+        if noise and src.pos_sigma_m > 0:
+            de, dn = self._rng.normal(0.0, src.pos_sigma_m, size=2)
             east, north = east + float(de), north + float(dn)
         if noise and src.alt_sigma_m > 0:
             up += float(self._rng.normal(0.0, src.alt_sigma_m))
@@ -147,7 +144,7 @@ class TargetPublisher:
             stamp, alt, ve, vn, vu = _round_remote_id(stamp, float(alt), vel)
         return Track(target_id=self.target_id, stamp_s=stamp,
                      lat_deg=float(lat), lon_deg=float(lon), alt_m=float(alt),
-                     vn_m_s=vn, ve_m_s=ve, vd_m_s=-vu, pos_sigma_m=self.noise_sigma_m)
+                     vn_m_s=vn, ve_m_s=ve, vd_m_s=-vu, pos_sigma_m=src.pos_sigma_m)
 
     # -- lifecycle -------------------------------------------------------------------
     @property
