@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from planner.mean_course import MeanCoursePredictor, MeanCourseTuning, monitor_lateral_m_s2
 from planner.predictor import FilterTuning, make_predictor
 from planner.types import TargetObservation
 from service.daemon.commands import SetMode
@@ -72,10 +73,13 @@ class ControlLoop(AutopilotSetup, PlanCycle, CommandStream):
                                          fallback_hold_s=e.fallback_hold_s,
                                          reserve_action=e.reserve_action,
                                          planning_timeout_s=e.cold_start_timeout_s)
-        self.predictor = make_predictor(cfg.predictor.kind, FilterTuning(
+        pc = cfg.predictor
+        self.predictor = MeanCoursePredictor(make_predictor(pc.kind, FilterTuning(
             max_age_s=max(cfg.tracks.max_age_s, 0.1) + 1.0,
-            max_outliers=cfg.predictor.max_outliers,
-            confirm_outliers=cfg.predictor.confirm_outliers, forecast_spread=False))
+            max_outliers=pc.max_outliers,
+            confirm_outliers=pc.confirm_outliers, forecast_spread=False)),
+            MeanCourseTuning(reversion_s=pc.course_reversion_s, mean_tau_s=pc.course_mean_tau_s,
+                             monitor_accel_m_s2=monitor_lateral_m_s2(cfg.vehicle.airframe)))
         self.stats = LoopStats()
         # TEST ONLY: the worker behind the [planner_faults] schedule when one is configured
         self.worker = with_faults(worker, cfg.planner_faults, lambda: self.stats.engaged_s,
