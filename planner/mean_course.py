@@ -94,6 +94,7 @@ class MeanCoursePredictor:
     def __init__(self, inner: KalmanPredictor, tuning: MeanCourseTuning) -> None:
         self.inner = inner
         self.course = tuning
+        self.enabled = True  # False: the course is fitted, the forecast is the filter's
         self._clear()
 
     def _clear(self) -> None:
@@ -208,7 +209,7 @@ class MeanCoursePredictor:
         fc = self.inner.forecast(t_s, slot_s, steps)
         w = self.weight()
         fit = self._fit.line()
-        if w <= 0.0 or fit is None or self._t is None:
+        if not self.enabled or w <= 0.0 or fit is None or self._t is None:
             return fc
         course_p, course_v = fit
         pos, vel = self.inner.estimate()

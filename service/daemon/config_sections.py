@@ -244,10 +244,11 @@ class PredictorConfig(_Checked):
                                  "stop; a lone bad fix is still ignored); 0 = off",
                                  ge=0, le=100, check=check_confirm_outliers,
                                  allowed_doc="0 or 2..100")
-    course_reversion_s: float = key(0.0, "the forecast expects the target's velocity back "
-                                    "on its mean course with this time constant, s, "
-                                    "while that course is straight (a weave); 0 = the "
-                                    "filter's own forecast", ge=0, le=60)
+    course_reversion_s: float = key(1.6, "with ArduPlane, a target weaving faster than "
+                                    "the monitor can follow is forecast back on its mean "
+                                    "course with this time constant, s (PX4 keeps the "
+                                    "filter's forecast; docs/manoeuvres.md); 0 = off",
+                                    ge=0, le=60)
     course_mean_tau_s: float = key(10.0, "the mean course: the filter's velocity "
                                    "low-passed over this long, s", gt=0, le=600)
 

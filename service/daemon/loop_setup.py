@@ -62,6 +62,7 @@ class AutopilotSetup:
             self.flavor = Flavor.parse(detected) if detected else None
             if self.flavor:
                 self.adapter = make_adapter(self.flavor, self._strategy())
+                self.predictor.enabled = self.adapter.course_forecast
                 log.info("autopilot flavour %s, strategy %s", self.flavor, self.adapter.name)
         if self.home is None:
             h = self.cfg.home

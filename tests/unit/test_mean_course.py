@@ -140,6 +140,22 @@ def test_off_returns_the_filters_forecast_unchanged():
     np.testing.assert_array_equal(a.sigma_m, b.sigma_m)
 
 
+def test_disabled_it_fits_the_course_and_forecasts_as_the_filter():
+    pred = MeanCoursePredictor(make_predictor("cv-kalman"), MeanCourseTuning(reversion_s=1.6))
+    twin = make_predictor("cv-kalman")
+    for k in range(600):
+        pos, _ = weave(0.1 * k)
+        obs = TargetObservation(t_s=0.1 * k, position_m=pos, sigma_m=1.0)
+        pred.update(obs)
+        twin.update(obs)
+    assert pred.weight() > 0.9
+    moved = pred.forecast(59.9, 0.2, 50).position_m
+    pred.enabled = False
+    np.testing.assert_array_equal(pred.forecast(59.9, 0.2, 50).position_m,
+                                  twin.forecast(59.9, 0.2, 50).position_m)
+    assert np.max(np.abs(moved - twin.forecast(59.9, 0.2, 50).position_m)) > 1.0
+
+
 def test_a_filter_restart_restarts_the_course():
     pred = MeanCoursePredictor(make_predictor("cv-kalman"), MeanCourseTuning(reversion_s=1.6))
     for k in range(600):

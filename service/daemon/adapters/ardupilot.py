@@ -63,6 +63,7 @@ class _Guided(Adapter):
 
     flavor = "ardupilot"
     commands_need_mode = True
+    course_forecast = True
     sends_altitude = True  # False when the strategy's DO_REPOSITION carries the altitude
 
     def __init__(self, tune) -> None:

@@ -298,6 +298,9 @@ class Adapter:
     # True where the commands are refused outside the command mode (ArduPlane GUIDED):
     # the loop sends none before the mode is confirmed, then starts the adapter afresh.
     commands_need_mode: bool = False
+    # True where the mean-course forecast of a weave flies better (docs/manoeuvres.md):
+    # ArduPlane's GUIDED channels; PX4's position setpoints hold the chase better.
+    course_forecast: bool = False
     standoff_refresh_s: float = 2.0  # an ACKed standoff command is resent this often
 
     def __init__(self) -> None:
