@@ -202,3 +202,6 @@ def test_sigterm_stops_within_2_s_with_the_record_intact(flight) -> None:
     assert kinds.count("slot") > 100
     footer = flight["record"][-1]["summary"]
     assert footer["setpoints_sent"] > 0 and footer["tracks_received"] > 100
+    # a straight target never takes the weave's mean course
+    weights = [ln["course_weight"] for ln in flight["record"] if ln["kind"] == "slot"]
+    assert len(weights) == kinds.count("slot") and max(weights) == 0.0
