@@ -25,9 +25,9 @@ class MeanCourseTuning:
     """``reversion_s`` 0 turns the mean course off (the filter's own forecast)."""
 
     reversion_s: float = 0.0  # the forecast reaches the mean course with this time constant
-    mean_tau_s: float = 10.0  # the mean course: position and velocity low-passed this long
-    # straightness |mean velocity| / mean speed: below ``straight_lo`` (a turn, an orbit)
-    # no mean course, above ``straight_hi`` (a straight or weaving course) the full one
+    mean_tau_s: float = 10.0  # the course fit forgets the track with this time constant
+    # straightness |course velocity| / mean speed: below ``straight_lo`` (a turn, an
+    # orbit) no mean course, above ``straight_hi`` (straight or weaving) the full one
     straight_lo: float = 0.85
     straight_hi: float = 0.95
     # The monitor's own lateral acceleration: a weave whose peak lateral acceleration is
