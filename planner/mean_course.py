@@ -56,6 +56,7 @@ class CourseFit:
         self.sp = np.zeros(2)  # sum w p
         self.stp = np.zeros(2)  # sum w t p
         self.spp = 0.0  # sum w |p|^2
+        self._line: tuple[np.ndarray, np.ndarray] | None = None
 
     def add(self, dt: float, p: np.ndarray) -> None:
         keep = math.exp(-dt / self.tau_s)
@@ -67,9 +68,13 @@ class CourseFit:
         self.s0 += 1.0
         self.sp = self.sp + p
         self.spp += float(p @ p)
+        self._line = self._solve()
 
     def line(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(a, b): the course's point now and its velocity; None while it is undefined."""
+        return self._line
+
+    def _solve(self) -> tuple[np.ndarray, np.ndarray] | None:
         det = self.s0 * self.s2 - self.s1 * self.s1
         if self.s0 < 3.0 or det <= 1e-9 * max(self.s0 * self.s2, 1e-12):
             return None

@@ -249,8 +249,9 @@ class PredictorConfig(_Checked):
                                     "course with this time constant, s (PX4 keeps the "
                                     "filter's forecast; docs/manoeuvres.md); 0 = off",
                                     ge=0, le=60)
-    course_mean_tau_s: float = key(10.0, "the mean course: the filter's velocity "
-                                   "low-passed over this long, s", gt=0, le=600)
+    course_mean_tau_s: float = key(10.0, "the mean course: a straight-line fit of the "
+                                   "track that forgets it with this time constant, s",
+                                   gt=0, le=600)
 
 
 @dataclass(frozen=True)

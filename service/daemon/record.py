@@ -133,9 +133,7 @@ def slot_line(loop: Any, now: float) -> dict[str, Any]:
             line["plan"]["position_m"] = res.plan.position_m
     if loop.forecast is not None:
         line["forecast_m"] = loop.forecast.position_m[::10]
-    weight = getattr(loop.predictor, "weight", None)
-    if callable(weight):  # how far the forecast went to a weave's mean course
-        line["course_weight"] = round(float(weight()), 3)
+    line["course_weight"] = round(loop.predictor.weight(), 3)  # to a weave's mean course
     line["commands"] = loop._slot_commands
     st = loop.stats
     line["timings"] = {"latency_ms": st.last_latency_ms, "deadline_misses": st.deadline_misses,
